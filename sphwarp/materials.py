@@ -251,3 +251,36 @@ def resolve_material(name: str, params: dict[str, Any]) -> Material:
 def library_material(name: str) -> Material:
     """The library entry ``name`` resolved with no overrides."""
     return resolve_material(name, {"base": name})
+
+
+def material_params(material: Material, precision: str):
+    """The ``MaterialParams`` struct (kernels/types.py) of a resolved material."""
+    from sphwarp.kernels.types import real_types
+
+    T = real_types(precision)
+    p = T.MaterialParams()
+    p.eos_type = material.eos_id
+    p.rho0 = material.rho0
+    p.gamma = material.gamma
+    p.c0 = material.c0
+    p.s = material.s
+    p.gamma0 = material.gamma0
+    p.till_A = material.tillotson_A
+    p.till_B = material.tillotson_B
+    p.till_E0 = material.tillotson_E0
+    p.till_E_iv = material.tillotson_E_iv
+    p.till_E_cv = material.tillotson_E_cv
+    p.till_a = material.tillotson_a
+    p.till_b = material.tillotson_b
+    p.till_alpha = material.tillotson_alpha
+    p.till_beta = material.tillotson_beta
+    p.murn_K0 = material.murnaghan_K0
+    p.murn_n = material.murnaghan_n
+    p.bulk_modulus = material.bulk_modulus
+    p.shear_modulus = material.shear_modulus
+    p.yield_stress = material.yield_stress
+    p.hardening_modulus = material.hardening_modulus
+    p.melt_energy = material.melt_energy
+    p.youngs_modulus = material.youngs_modulus
+    p.crack_speed = 0.4 * material.longitudinal_sound_speed
+    return p

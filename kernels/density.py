@@ -1,0 +1,85 @@
+"""Density: summation, and the continuity equation with the velocity gradient.
+
+- Summation (Monaghan 1992, ARA&A 30, 543, eq. 2.7): rho_i = sum_j m_j W(r_ij, h_ij),
+  self term included, h_ij = (h_i + h_j)/2.
+- Velocity gradient (Libersky & Petschek 1991; Randles & Libersky 1996, eq. 14):
+  (grad v)_i^{ab} = sum_j (m_j / rho_j) (v_j - v_i)^a (grad_i W_ij)^b, written as the 3x3
+  tensor L_i with L^{ab} = d v^a / d x^b. Unused dimensions stay zero.
+- Continuity (Monaghan 1992, eq. 2.9, in the volume-weighted form that stays accurate across
+  density jumps such as nylon on basalt): d rho_i/dt = -rho_i tr(L_i)
+  = rho_i sum_j (m_j/rho_j) (v_i - v_j) . grad_i W_ij.
+
+Particles are visited in hash-grid cell order (``hash_grid_point_id``) for memory locality.
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from . import sph_kernel
+from .types import module_name, real_types
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
+    K = sph_kernel.build(precision)
+    M = module_name("density", precision)
+    SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
+
+    @wp.kernel(module=M)
+    def summation_density(grid: wp.uint64, x: wp.array(dtype=vec3), mass: wp.array(dtype=Real),
+                          h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), p: SPHParams,
+                          # outputs
+                          rho: wp.array(dtype=Real)):
+        """rho_i = sum_j m_j W(|x_i - x_j|, (h_i + h_j)/2)  (kg/m^d)."""
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(grid, tid)
+        xi = x[i]
+        hi = h[i]
+        total = Real(0.0)
+        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
+            hij = Real(0.5) * (hi + h[j])
+            r = wp.length(xi - x[j])
+            if r < Real(SUPPORT) * hij:
+                total += mass[j] * K.kernel_w(r, hij, p)
+        rho[i] = total
+
+    @wp.kernel(module=M)
+    def velocity_gradient(grid: wp.uint64, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                          mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
+                          h_max: wp.array(dtype=Real), p: SPHParams,
+                          # outputs
+                          grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real)):
+        """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij  (1/s); drho/dt = -rho tr(L)."""
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(grid, tid)
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        L = mat33()
+        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
+            if j != i:
+                hij = Real(0.5) * (hi + h[j])
+                rij = xi - x[j]
+                r = wp.length(rij)
+                if r < Real(SUPPORT) * hij:
+                    gw = K.kernel_gradient(rij, r, hij, p)
+                    L += (mass[j] / rho[j]) * wp.outer(v[j] - vi, gw)
+        grad_v[i] = L
+        drho_dt[i] = -rho[i] * wp.trace(L)
+
+    @wp.kernel(module=M)
+    def adapt_smoothing_length(mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), p: SPHParams,
+                               # outputs
+                               h: wp.array(dtype=Real), h_max: wp.array(dtype=Real)):
+        """h_i = h_factor (m_i/rho_i)^(1/d) (m); h_max = max_i h_i (atomic max: order-independent)."""
+        i = wp.tid()
+        hi = p.h_factor * wp.pow(mass[i] / rho[i], Real(1.0) / Real(p.dimension))
+        h[i] = hi
+        wp.atomic_max(h_max, 0, hi)
+
+    return SimpleNamespace(summation_density=summation_density, velocity_gradient=velocity_gradient,
+                           adapt_smoothing_length=adapt_smoothing_length)

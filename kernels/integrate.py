@@ -1,0 +1,116 @@
+"""Time integration: kick-drift-kick leapfrog with predicted fields, and the device-side dt.
+
+One step of size dt (Springel 2005, MNRAS 364, 1105, sec. 2.5, the KDK form also used by
+SWIFT; fields other than x and v are kicked like v):
+    y_half = y_n + dt/2 ydot_n         (v, e, rho, S, damage)
+    x_{n+1} = x_n + dt v_half           (drift)
+    y_pred  = y_n + dt ydot_n           (the estimate of y_{n+1} the rates are evaluated at)
+    ydot_{n+1} = rates(x_{n+1}, y_pred)
+    y_{n+1} = y_half + dt/2 ydot_{n+1}  (second kick)
+Second order in dt, one rate evaluation per step (a predictor-corrector needs two), and
+time-reversible for conservative forces.
+
+The time step lives on the device (``time``, ``dt``, ``dt_cfl``, ``t_stop`` as float64 arrays
+of length 1) so a step needs no host synchronisation and can be captured as a CUDA graph.
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .types import module_name, real_types
+
+#: The CFL step may grow by at most this factor from one step to the next.
+DT_GROWTH = 1.25
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, vec3, mat33 = T.Real, T.vec3, T.mat33
+    M = module_name("integrate", precision)
+    growth = DT_GROWTH
+
+    @wp.kernel(module=M)
+    def kick_drift_positions(dt: wp.array(dtype=wp.float64), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                             accel: wp.array(dtype=vec3),
+                             # outputs
+                             x_new: wp.array(dtype=vec3), v_half: wp.array(dtype=vec3),
+                             v_pred: wp.array(dtype=vec3)):
+        i = wp.tid()
+        d = Real(dt[0])
+        vh = v[i] + (Real(0.5) * d) * accel[i]
+        x_new[i] = x[i] + d * vh
+        v_half[i] = vh
+        v_pred[i] = v[i] + d * accel[i]
+
+    @wp.kernel(module=M)
+    def kick_scalar(dt: wp.array(dtype=wp.float64), y: wp.array(dtype=Real), rate: wp.array(dtype=Real),
+                    # outputs
+                    y_half: wp.array(dtype=Real), y_pred: wp.array(dtype=Real)):
+        i = wp.tid()
+        d = Real(dt[0])
+        y_half[i] = y[i] + Real(0.5) * d * rate[i]
+        y_pred[i] = y[i] + d * rate[i]
+
+    @wp.kernel(module=M)
+    def kick_tensor(dt: wp.array(dtype=wp.float64), y: wp.array(dtype=mat33), rate: wp.array(dtype=mat33),
+                    # outputs
+                    y_half: wp.array(dtype=mat33), y_pred: wp.array(dtype=mat33)):
+        i = wp.tid()
+        d = Real(dt[0])
+        y_half[i] = y[i] + (Real(0.5) * d) * rate[i]
+        y_pred[i] = y[i] + d * rate[i]
+
+    @wp.kernel(module=M)
+    def final_kick_vector(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=vec3),
+                          # in-out
+                          y: wp.array(dtype=vec3)):
+        i = wp.tid()
+        y[i] = y[i] + (Real(0.5) * Real(dt[0])) * rate[i]
+
+    @wp.kernel(module=M)
+    def final_kick_scalar(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=Real),
+                          # in-out
+                          y: wp.array(dtype=Real)):
+        i = wp.tid()
+        y[i] = y[i] + Real(0.5) * Real(dt[0]) * rate[i]
+
+    @wp.kernel(module=M)
+    def final_kick_tensor(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=mat33),
+                          # in-out
+                          y: wp.array(dtype=mat33)):
+        i = wp.tid()
+        y[i] = y[i] + (Real(0.5) * Real(dt[0])) * rate[i]
+
+    @wp.kernel(module=M)
+    def advance_time(dt: wp.array(dtype=wp.float64), t_stop: wp.array(dtype=wp.float64),
+                     # in-out
+                     time: wp.array(dtype=wp.float64), step: wp.array(dtype=wp.int64)):
+        """t += dt; land exactly on t_stop when the step was clipped to it."""
+        d = dt[0]
+        if d > wp.float64(0.0):
+            t = time[0] + d
+            if t > t_stop[0] or (t_stop[0] - t) < wp.float64(1.0e-12) * t_stop[0]:
+                t = t_stop[0]
+            time[0] = t
+            step[0] = step[0] + wp.int64(1)
+
+    @wp.kernel(module=M)
+    def choose_dt(dt_signal: wp.array(dtype=Real), time: wp.array(dtype=wp.float64),
+                  t_stop: wp.array(dtype=wp.float64), dt_max: wp.float64,
+                  # in-out
+                  dt_cfl: wp.array(dtype=wp.float64), dt: wp.array(dtype=wp.float64)):
+        """dt = min(CFL signal, growth * previous CFL dt, dt_max, t_stop - t); 0 once t = t_stop."""
+        c = wp.min(wp.float64(dt_signal[0]), dt_max)
+        if dt_cfl[0] > wp.float64(0.0):
+            c = wp.min(c, wp.float64(growth) * dt_cfl[0])
+        dt_cfl[0] = c
+        dt[0] = wp.max(wp.min(c, t_stop[0] - time[0]), wp.float64(0.0))
+
+    @wp.kernel(module=M)
+    def reset_min(value: Real, out: wp.array(dtype=Real)):
+        out[0] = value
+
+    return SimpleNamespace(**{k: v for k, v in locals().items() if isinstance(v, wp.Kernel)})

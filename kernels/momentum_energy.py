@@ -1,0 +1,116 @@
+"""Momentum and energy equations with Monaghan artificial viscosity, and the CFL signal.
+
+With sigma = -p I + S the Cauchy stress (Pa) and the symmetric pair tensor
+    A_ij = sigma_i / rho_i^2 + sigma_j / rho_j^2 - Pi_ij I,
+the equations (Monaghan 1992, ARA&A 30, 543, eqs. 3.1, 3.4; Libersky et al. 1993,
+J. Comput. Phys. 109, 67, eqs. 8-9) are
+    dv_i/dt = sum_j m_j A_ij . grad_i W_ij                         (m/s^2)
+    de_i/dt = -1/2 sum_j m_j (v_i - v_j) . (A_ij . grad_i W_ij)    (J/kg/s)
+Since A_ij = A_ji and grad_i W_ij = -grad_j W_ji, the pair terms are antisymmetric: total
+momentum is conserved to round-off and d/dt sum m (v^2/2 + e) = 0 in the semi-discrete
+equations.
+
+Artificial viscosity (Monaghan 1992, eq. 4.1): for v_ij . r_ij < 0,
+    mu_ij = h_ij v_ij . r_ij / (r_ij^2 + eta^2 h_ij^2),
+    Pi_ij = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij,  and 0 otherwise.
+
+Time step (Monaghan 1989, J. Comput. Phys. 82, 1, eq. 2.13 with the force criterion):
+    dt_i = cfl min( h_i / (c_i + 0.6 (alpha c_i + beta max_j |mu_ij|)), sqrt(h_i / |a_i|) ),
+with c_i the longitudinal speed sqrt(c^2 + 4G/(3 rho)) for solids. The minimum over particles
+is reduced on the device with an atomic min (order-independent, so runs stay deterministic).
+
+``effective_stress`` assembles sigma = -p' I + (1 - D) S, where damage D (kernels/damage.py)
+removes tension: p' = (1 - D) p for p < 0 and p' = p in compression (Benz & Asphaug 1994).
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from . import sph_kernel
+from .types import module_name, real_types
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
+    vec2 = wp.types.vector(2, Real)
+    K = sph_kernel.build(precision)
+    M = module_name("momentum_energy", precision)
+    SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
+
+    @wp.func(module=M)
+    def artificial_viscosity(vij: vec3, rij: vec3, r: Real, hij: Real, cbar: Real, rhobar: Real,
+                             p: SPHParams) -> vec2:
+        """(Pi_ij in m^5/(kg s^2), |mu_ij| in m/s)."""
+        vr = wp.dot(vij, rij)
+        if vr >= Real(0.0):
+            return vec2(Real(0.0), Real(0.0))
+        mu = hij * vr / (r * r + p.av_eta2 * hij * hij)
+        pi = (-p.av_alpha * cbar * mu + p.av_beta * mu * mu) / rhobar
+        return vec2(pi, -mu)
+
+    @wp.kernel(module=M)
+    def effective_stress(pressure: wp.array(dtype=Real), deviatoric_stress: wp.array(dtype=mat33),
+                         damage: wp.array(dtype=Real),
+                         # outputs
+                         stress: wp.array(dtype=mat33)):
+        """sigma = -p' I + (1 - D) S  (Pa)."""
+        i = wp.tid()
+        d = damage[i]
+        pr = pressure[i]
+        if pr < Real(0.0):
+            pr = (Real(1.0) - d) * pr
+        stress[i] = (Real(1.0) - d) * deviatoric_stress[i] - pr * wp.identity(n=3, dtype=Real)
+
+    @wp.kernel(module=M)
+    def momentum_energy(grid: wp.uint64, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                        mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
+                        h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
+                        stress: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
+                        materials: wp.array(dtype=MaterialParams), p: SPHParams,
+                        # outputs
+                        accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
+                        dt_signal: wp.array(dtype=Real)):
+        """Acceleration (m/s^2), specific energy rate (W/kg), and min over i of the CFL dt (s)."""
+        tid = wp.tid()
+        i = wp.hash_grid_point_id(grid, tid)
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        rhoi = rho[i]
+        ci = sound_speed[i]
+        si = stress[i] / (rhoi * rhoi)
+        a = vec3()
+        de = Real(0.0)
+        mu_max = Real(0.0)
+        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
+            if j != i:
+                hij = Real(0.5) * (hi + h[j])
+                rij = xi - x[j]
+                r = wp.length(rij)
+                if r < Real(SUPPORT) * hij:
+                    gw = K.kernel_gradient(rij, r, hij, p)
+                    vij = vi - v[j]
+                    rhoj = rho[j]
+                    av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + sound_speed[j]),
+                                              Real(0.5) * (rhoi + rhoj), p)
+                    mu_max = wp.max(mu_max, av[1])
+                    A = si + stress[j] / (rhoj * rhoj) - av[0] * wp.identity(n=3, dtype=Real)
+                    force = mass[j] * (A * gw)
+                    a += force
+                    de -= Real(0.5) * wp.dot(vij, force)
+        accel[i] = a
+        de_dt[i] = de
+        mat = materials[material_id[i]]
+        c_long = wp.sqrt(ci * ci + Real(4.0 / 3.0) * mat.shear_modulus / rhoi)
+        dt_i = hi / (c_long + Real(0.6) * (p.av_alpha * c_long + p.av_beta * mu_max))
+        amag = wp.length(a)
+        if amag > Real(0.0):
+            dt_i = wp.min(dt_i, wp.sqrt(hi / amag))
+        wp.atomic_min(dt_signal, 0, p.cfl * dt_i)
+
+    return SimpleNamespace(effective_stress=effective_stress, momentum_energy=momentum_energy,
+                           artificial_viscosity=artificial_viscosity)

@@ -1,0 +1,153 @@
+"""SPH smoothing kernels W(r, h) and dW/dr, with compact support 2h in 1D, 2D and 3D.
+
+All kernels here are written with q = r/h and vanish for q >= 2, so ``h`` means the same
+thing (support radius 2h) whichever kernel a run picks.
+
+- Cubic B-spline (M4), Monaghan & Lattanzio (1985), A&A 149, 135:
+  W = sigma_d / h^d * {1 - 3/2 q^2 + 3/4 q^3 (q < 1); 1/4 (2 - q)^3 (1 <= q < 2)},
+  sigma_1 = 2/3, sigma_2 = 10/(7 pi), sigma_3 = 1/pi.
+- Wendland (1995) C2 and C4, in the form of Dehnen & Aly (2012), MNRAS 425, 1068, Table 1,
+  with support radius H = 2h and u = r/H = q/2:
+  C2, 2D/3D: (1 - u)^4 (1 + 4u), sigma_2 = 7/pi, sigma_3 = 21/(2 pi);  1D: (1 - u)^3 (1 + 3u), 5/4.
+  C4, 2D/3D: (1 - u)^6 (1 + 6u + 35/3 u^2), sigma_2 = 9/pi, sigma_3 = 495/(32 pi);
+      1D: (1 - u)^5 (1 + 5u + 8u^2), 3/2.
+  (sigma given for H^d; divided by H^d = 2^d h^d below.)
+
+The kernel and the dimension are fields of ``SPHParams``: one value for the whole run, so the
+branch is uniform across threads and costs nothing measurable, while each precision compiles
+once instead of once per (kernel, dimension) pair.
+"""
+
+import functools
+import math
+from types import SimpleNamespace
+
+import warp as wp
+
+from .types import KERNEL_TYPES, module_name, real_types
+
+#: Normalisation constants sigma_d for q = r/h (Wendland constants already divided by 2^d).
+NORMALISATION = {
+    "cubic_spline": {1: 2.0 / 3.0, 2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi},
+    "wendland_c2": {1: 1.25 / 2.0, 2: 7.0 / math.pi / 4.0, 3: 21.0 / (2.0 * math.pi) / 8.0},
+    "wendland_c4": {1: 1.5 / 2.0, 2: 9.0 / math.pi / 4.0, 3: 495.0 / (32.0 * math.pi) / 8.0},
+}
+
+SUPPORT = 2.0  # support radius in units of h
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, SPHParams = T.Real, T.SPHParams
+    M = module_name("sph_kernel", precision)
+    # Captured constants must be plain Python floats, converted to Real inside the functions:
+    # a captured wp.float64 value is emitted as a float32 constant.
+    c1, c2, c3 = (NORMALISATION["cubic_spline"][d] for d in (1, 2, 3))
+    w21, w22, w23 = (NORMALISATION["wendland_c2"][d] for d in (1, 2, 3))
+    w41, w42, w43 = (NORMALISATION["wendland_c4"][d] for d in (1, 2, 3))
+
+    @wp.func(module=M)
+    def h_power(h: Real, dimension: int) -> Real:
+        """h^d."""
+        if dimension == 1:
+            return h
+        if dimension == 2:
+            return h * h
+        return h * h * h
+
+    @wp.func(module=M)
+    def normalisation(kernel_type: int, dimension: int) -> Real:
+        if kernel_type == 0:
+            if dimension == 1:
+                return Real(c1)
+            if dimension == 2:
+                return Real(c2)
+            return Real(c3)
+        if kernel_type == 1:
+            if dimension == 1:
+                return Real(w21)
+            if dimension == 2:
+                return Real(w22)
+            return Real(w23)
+        if dimension == 1:
+            return Real(w41)
+        if dimension == 2:
+            return Real(w42)
+        return Real(w43)
+
+    @wp.func(module=M)
+    def shape(q: Real, kernel_type: int, dimension: int) -> Real:
+        """Unnormalised kernel shape f(q), q = r/h."""
+        if q >= Real(2.0):
+            return Real(0.0)
+        if kernel_type == 0:
+            if q < Real(1.0):
+                return Real(1.0) - Real(1.5) * q * q + Real(0.75) * q * q * q
+            t = Real(2.0) - q
+            return Real(0.25) * t * t * t
+        u = Real(0.5) * q
+        a = Real(1.0) - u
+        if kernel_type == 1:
+            if dimension == 1:
+                return a * a * a * (Real(1.0) + Real(3.0) * u)
+            return a * a * a * a * (Real(1.0) + Real(4.0) * u)
+        if dimension == 1:
+            return a * a * a * a * a * (Real(1.0) + Real(5.0) * u + Real(8.0) * u * u)
+        return a * a * a * a * a * a * (Real(1.0) + Real(6.0) * u + Real(35.0 / 3.0) * u * u)
+
+    @wp.func(module=M)
+    def shape_derivative(q: Real, kernel_type: int, dimension: int) -> Real:
+        """df/dq."""
+        if q >= Real(2.0):
+            return Real(0.0)
+        if kernel_type == 0:
+            if q < Real(1.0):
+                return -Real(3.0) * q + Real(2.25) * q * q
+            t = Real(2.0) - q
+            return -Real(0.75) * t * t
+        u = Real(0.5) * q
+        a = Real(1.0) - u
+        # d/dq = 1/2 d/du
+        if kernel_type == 1:
+            if dimension == 1:
+                return Real(0.5) * (-Real(12.0) * u * a * a)
+            return Real(0.5) * (-Real(20.0) * u * a * a * a)
+        if dimension == 1:
+            return Real(0.5) * (-Real(14.0) * u * (Real(1.0) + Real(4.0) * u) * a * a * a * a)
+        return Real(0.5) * (-Real(56.0 / 3.0) * u * (Real(1.0) + Real(5.0) * u) * a * a * a * a * a)
+
+    @wp.func(module=M)
+    def kernel_w(r: Real, h: Real, p: SPHParams) -> Real:
+        """W(r, h) in 1/m^d."""
+        return normalisation(p.kernel_type, p.dimension) / h_power(h, p.dimension) * shape(
+            r / h, p.kernel_type, p.dimension)
+
+    @wp.func(module=M)
+    def kernel_dwdr(r: Real, h: Real, p: SPHParams) -> Real:
+        """dW/dr in 1/m^(d+1)."""
+        return normalisation(p.kernel_type, p.dimension) / (h_power(h, p.dimension) * h) * shape_derivative(
+            r / h, p.kernel_type, p.dimension)
+
+    @wp.func(module=M)
+    def kernel_gradient(rij: T.vec3, r: Real, h: Real, p: SPHParams) -> T.vec3:
+        """grad_i W(|x_i - x_j|, h) = dW/dr r_ij / r, with r_ij = x_i - x_j; zero at r = 0."""
+        if r <= Real(0.0):
+            return T.vec3(Real(0.0), Real(0.0), Real(0.0))
+        return rij * (kernel_dwdr(r, h, p) / r)
+
+    @wp.kernel(module=M)
+    def evaluate_kernel(r: wp.array(dtype=Real), h: Real, p: SPHParams,
+                        # outputs
+                        w: wp.array(dtype=Real), dwdr: wp.array(dtype=Real)):
+        """Tabulate W and dW/dr at given distances (for tests and plots)."""
+        i = wp.tid()
+        w[i] = kernel_w(r[i], h, p)
+        dwdr[i] = kernel_dwdr(r[i], h, p)
+
+    return SimpleNamespace(kernel_w=kernel_w, kernel_dwdr=kernel_dwdr, kernel_gradient=kernel_gradient,
+                           evaluate_kernel=evaluate_kernel, h_power=h_power)
+
+
+def kernel_tag(name: str) -> int:
+    return KERNEL_TYPES[name]

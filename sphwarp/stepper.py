@@ -1,0 +1,178 @@
+"""The stepper: one time step as an ordered list of kernel launches, and nothing else.
+
+``Stepper.step(state_in, state_out, clock)`` advances ``state_in`` by ``clock.dt`` into
+``state_out`` with the kick-drift-kick scheme of kernels/integrate.py. The time step is on the
+device (``clock``), so a step needs no host synchronisation and can be captured as a graph.
+Model switches (density by summation or continuity, adaptive h) are chosen here, when the
+stepper is built, never inside kernels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import warp as wp
+
+from sphwarp.kernels import density as density_kernels
+from sphwarp.kernels import eos as eos_kernels
+from sphwarp.kernels import integrate as integrate_kernels
+from sphwarp.kernels import momentum_energy as momentum_kernels
+from sphwarp.kernels.types import KERNEL_TYPES, real_types
+from sphwarp.neighbors import NeighborGrid
+from sphwarp.state import Clock, Model, State
+
+
+@dataclasses.dataclass
+class StepperConfig:
+    """Numerical choices of a run (see the [sph] and [simulation] tables of a scenario)."""
+
+    dimension: int
+    kernel: str = "cubic_spline"
+    density: str = "continuity"  # or "summation"
+    adaptive_h: bool = False
+    h_factor: float = 1.3
+    av_alpha: float = 1.0
+    av_beta: float = 2.0
+    av_eta2: float = 0.01
+    cfl: float = 0.3
+    grid_cells: int = 128
+    dt_max: float = 1.0e30
+
+
+class Stepper:
+    """Launches the kernels of one step in the order of the physics."""
+
+    def __init__(self, model: Model, config: StepperConfig, h_max: float):
+        self.model = model
+        self.config = config
+        self.device = model.device
+        precision = model.precision
+        T = real_types(precision)
+        self.T = T
+        self.k_density = density_kernels.build(precision)
+        self.k_eos = eos_kernels.build(precision)
+        self.k_momentum = momentum_kernels.build(precision)
+        self.k_integrate = integrate_kernels.build(precision)
+        p = T.SPHParams()
+        p.dimension = config.dimension
+        p.kernel_type = KERNEL_TYPES[config.kernel]
+        p.av_alpha = config.av_alpha
+        p.av_beta = config.av_beta
+        p.av_eta2 = config.av_eta2
+        p.cfl = config.cfl
+        p.h_factor = config.h_factor
+        self.params = p
+        n = model.n_particles
+        self.n = n
+        # Adaptive h may grow past the grid's cell size; queries use the current h_max and stay
+        # correct (they visit more cells), only slower.
+        self.grid = NeighborGrid(config.dimension, 2.0 * h_max, config.grid_cells, n, precision, self.device)
+        self.h_max = wp.array([h_max], dtype=T.Real, device=self.device)
+        # Scratch: the predicted fields the rates are evaluated at, and the total stress.
+        self.v_pred = wp.zeros(n, dtype=T.vec3, device=self.device)
+        self.e_pred = wp.zeros(n, dtype=T.Real, device=self.device)
+        self.rho_pred = wp.zeros(n, dtype=T.Real, device=self.device)
+        self.stress = wp.zeros(n, dtype=T.mat33, device=self.device)
+        self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
+
+    # -- the physics, one launch per function ------------------------------------------------
+    def build_neighbor_grid(self, x: wp.array) -> None:
+        self.grid.build(x)
+
+    def eval_summation_density(self, x, h, out_rho) -> None:
+        m = self.model
+        wp.launch(self.k_density.summation_density, dim=self.n,
+                  inputs=[self.grid.id, x, m.mass, h, self.h_max, self.params], outputs=[out_rho],
+                  device=self.device)
+
+    def eval_smoothing_length(self, rho, out_h) -> None:
+        self.h_max.zero_()
+        wp.launch(self.k_density.adapt_smoothing_length, dim=self.n,
+                  inputs=[self.model.mass, rho, self.params], outputs=[out_h, self.h_max], device=self.device)
+
+    def eval_equation_of_state(self, rho, e, out: State) -> None:
+        m = self.model
+        wp.launch(self.k_eos.equation_of_state, dim=self.n, inputs=[m.material_id, m.materials, rho, e],
+                  outputs=[out.pressure, out.sound_speed], device=self.device)
+
+    def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
+        wp.launch(self.k_density.velocity_gradient, dim=self.n,
+                  inputs=[self.grid.id, x, v, self.model.mass, rho, h, self.h_max, self.params],
+                  outputs=[out.velocity_gradient, out.density_rate], device=self.device)
+
+    def eval_effective_stress(self, pressure, deviatoric_stress, damage) -> None:
+        wp.launch(self.k_momentum.effective_stress, dim=self.n, inputs=[pressure, deviatoric_stress, damage],
+                  outputs=[self.stress], device=self.device)
+
+    def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
+        m = self.model
+        wp.launch(self.k_integrate.reset_min, dim=1, inputs=[self.T.Real(self.big)], outputs=[clock.dt_signal],
+                  device=self.device)
+        wp.launch(self.k_momentum.momentum_energy, dim=self.n,
+                  inputs=[self.grid.id, x, v, m.mass, rho, h, self.h_max, sound_speed, self.stress,
+                          m.material_id, m.materials, self.params],
+                  outputs=[out.acceleration, out.energy_rate, clock.dt_signal], device=self.device)
+
+    def choose_dt(self, clock: Clock) -> None:
+        wp.launch(self.k_integrate.choose_dt, dim=1,
+                  inputs=[clock.dt_signal, clock.time, clock.t_stop, float(self.config.dt_max)],
+                  outputs=[clock.dt_cfl, clock.dt], device=self.device)
+
+    # -- composition ---------------------------------------------------------------------------
+    def evaluate_rates(self, x, v, rho, e, deviatoric_stress, damage, clock: Clock, out: State) -> None:
+        """All rates at positions ``x`` and (predicted) fields; writes rates and derived fields of
+        ``out``. With summation density, ``out.density`` is computed here and ``rho`` ignored."""
+        cfg = self.config
+        self.build_neighbor_grid(x)
+        if cfg.density == "summation":
+            self.eval_summation_density(x, out.smoothing_length, out.density)
+            rho = out.density
+        if cfg.adaptive_h:
+            self.eval_smoothing_length(rho, out.smoothing_length)
+        h = out.smoothing_length
+        self.eval_equation_of_state(rho, e, out)
+        self.eval_velocity_gradient(x, v, rho, h, out)
+        self.eval_effective_stress(out.pressure, deviatoric_stress, damage)
+        self.eval_momentum_energy(x, v, rho, h, out.sound_speed, clock, out)
+
+    def initialize(self, state: State, clock: Clock) -> None:
+        """Rates and the first dt at t = t0 (the fields themselves serve as the prediction)."""
+        self.evaluate_rates(state.position, state.velocity, state.density, state.internal_energy,
+                            state.deviatoric_stress, state.damage, clock, state)
+        self.choose_dt(clock)
+
+    def step(self, state_in: State, state_out: State, clock: Clock) -> None:
+        """Advance ``state_in`` by ``clock.dt`` into ``state_out`` (kick-drift-kick)."""
+        K = self.k_integrate
+        dev, n = self.device, self.n
+        cfg = self.config
+        wp.launch(K.kick_drift_positions, dim=n, inputs=[clock.dt, state_in.position, state_in.velocity,
+                                                        state_in.acceleration],
+                  outputs=[state_out.position, state_out.velocity, self.v_pred], device=dev)
+        wp.launch(K.kick_scalar, dim=n, inputs=[clock.dt, state_in.internal_energy, state_in.energy_rate],
+                  outputs=[state_out.internal_energy, self.e_pred], device=dev)
+        if cfg.density == "continuity":
+            wp.launch(K.kick_scalar, dim=n, inputs=[clock.dt, state_in.density, state_in.density_rate],
+                      outputs=[state_out.density, self.rho_pred], device=dev)
+        # h is re-derived from the density when adaptive; the summation uses the previous h.
+        wp.copy(state_out.smoothing_length, state_in.smoothing_length)
+        # Fields no model evolves yet are carried over unchanged.
+        wp.copy(state_out.deviatoric_stress, state_in.deviatoric_stress)
+        wp.copy(state_out.damage, state_in.damage)
+        wp.copy(state_out.plastic_strain, state_in.plastic_strain)
+        wp.launch(K.advance_time, dim=1, inputs=[clock.dt, clock.t_stop], outputs=[clock.time, clock.step],
+                  device=dev)
+        self.evaluate_rates(state_out.position, self.v_pred, self.rho_pred, self.e_pred,
+                            state_out.deviatoric_stress, state_out.damage, clock, state_out)
+        wp.launch(K.final_kick_vector, dim=n, inputs=[clock.dt, state_out.acceleration],
+                  outputs=[state_out.velocity], device=dev)
+        wp.launch(K.final_kick_scalar, dim=n, inputs=[clock.dt, state_out.energy_rate],
+                  outputs=[state_out.internal_energy], device=dev)
+        if cfg.density == "continuity":
+            wp.launch(K.final_kick_scalar, dim=n, inputs=[clock.dt, state_out.density_rate],
+                      outputs=[state_out.density], device=dev)
+        self.choose_dt(clock)
+
+    def update_derived(self, state: State) -> None:
+        """Pressure and sound speed from the state's own density and energy (for output)."""
+        self.eval_equation_of_state(state.density, state.internal_energy, state)
