@@ -10,7 +10,6 @@ An existing folder with run output is never overwritten unless ``overwrite=True`
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +33,7 @@ class OutputFolder:
     @classmethod
     def create(cls, path, scenario, overwrite: bool = False) -> "OutputFolder":
         path = Path(path)
-        if path.exists() and any((path / f).exists() for f in RUN_FILES):
-            if not overwrite:
-                raise OutputFolderError(f"output folder {path} already holds a run; pass --overwrite to replace it "
-                                        "or choose another --out")
+        if check_output_folder(path, overwrite):
             for f in RUN_FILES:
                 if (path / f).exists():
                     os.remove(path / f)
@@ -69,5 +65,13 @@ class OutputFolder:
         self.diagnostics.close()
 
 
-def remove_run(path) -> None:
-    shutil.rmtree(path)
+def check_output_folder(path, overwrite: bool) -> bool:
+    """True when ``path`` holds an earlier run (which ``overwrite`` allows replacing)."""
+    path = Path(path)
+    held = path.exists() and any((path / f).exists() for f in RUN_FILES)
+    if held and not overwrite:
+        raise OutputFolderError(f"output folder {path} already holds a run; pass --overwrite to replace it "
+                                "or choose another --out")
+    if path.exists() and not path.is_dir():
+        raise OutputFolderError(f"output path {path} exists and is not a folder")
+    return held

@@ -1,0 +1,5 @@
+import sys
+
+from sphwarp.cli import main
+
+sys.exit(main())
