@@ -40,6 +40,7 @@ def build(precision: str) -> SimpleNamespace:
     K = sph_kernel.build(precision)
     M = module_name("momentum_energy", precision)
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
+    four_thirds = 4.0 / 3.0  # folded in Python: `4.0 / 3.0` in a kernel is float32 arithmetic
 
     @wp.func(module=M)
     def artificial_viscosity(vij: vec3, rij: vec3, r: Real, hij: Real, cbar: Real, rhobar: Real,
@@ -105,7 +106,7 @@ def build(precision: str) -> SimpleNamespace:
         accel[i] = a
         de_dt[i] = de
         mat = materials[material_id[i]]
-        c_long = wp.sqrt(ci * ci + Real(4.0 / 3.0) * mat.shear_modulus / rhoi)
+        c_long = wp.sqrt(ci * ci + Real(four_thirds) * mat.shear_modulus / rhoi)
         dt_i = hi / (c_long + Real(0.6) * (p.av_alpha * c_long + p.av_beta * mu_max))
         amag = wp.length(a)
         if amag > Real(0.0):

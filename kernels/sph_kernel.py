@@ -46,6 +46,9 @@ def build(precision: str) -> SimpleNamespace:
     c1, c2, c3 = (NORMALISATION["cubic_spline"][d] for d in (1, 2, 3))
     w21, w22, w23 = (NORMALISATION["wendland_c2"][d] for d in (1, 2, 3))
     w41, w42, w43 = (NORMALISATION["wendland_c4"][d] for d in (1, 2, 3))
+    # Even constant expressions must be folded here: inside a kernel `35.0 / 3.0` is evaluated
+    # in float32 (untyped literals are float32), which cost float64 W a 3.5e-9 relative error.
+    c35_3, c56_3 = 35.0 / 3.0, 56.0 / 3.0
 
     @wp.func(module=M)
     def h_power(h: Real, dimension: int) -> Real:
@@ -94,7 +97,7 @@ def build(precision: str) -> SimpleNamespace:
             return a * a * a * a * (Real(1.0) + Real(4.0) * u)
         if dimension == 1:
             return a * a * a * a * a * (Real(1.0) + Real(5.0) * u + Real(8.0) * u * u)
-        return a * a * a * a * a * a * (Real(1.0) + Real(6.0) * u + Real(35.0 / 3.0) * u * u)
+        return a * a * a * a * a * a * (Real(1.0) + Real(6.0) * u + Real(c35_3) * u * u)
 
     @wp.func(module=M)
     def shape_derivative(q: Real, kernel_type: int, dimension: int) -> Real:
@@ -115,7 +118,7 @@ def build(precision: str) -> SimpleNamespace:
             return Real(0.5) * (-Real(20.0) * u * a * a * a)
         if dimension == 1:
             return Real(0.5) * (-Real(14.0) * u * (Real(1.0) + Real(4.0) * u) * a * a * a * a)
-        return Real(0.5) * (-Real(56.0 / 3.0) * u * (Real(1.0) + Real(5.0) * u) * a * a * a * a * a)
+        return Real(0.5) * (-Real(c56_3) * u * (Real(1.0) + Real(5.0) * u) * a * a * a * a * a)
 
     @wp.func(module=M)
     def kernel_w(r: Real, h: Real, p: SPHParams) -> Real:

@@ -220,50 +220,81 @@ class Simulation:
 
     # -- running --------------------------------------------------------------------------------
     def run(self, out_dir: str | os.PathLike | None = None, progress: bool | None = None,
-            overwrite: bool = False) -> Path | None:
+            overwrite: bool = False, observers: Sequence["Observer"] = ()) -> Path | None:
         """Run to ``simulation.t_end``. With ``out_dir``, write the output folder (see
-        sphwarp/output/folder.py); returns its path."""
+        sphwarp/output/folder.py); returns its path. ``observers`` (e.g. the rerun viewer) are
+        called at the start, after every chunk of steps, at every output time and at the end."""
         from sphwarp.output.folder import OutputFolder
         from sphwarp.progress import Progress
 
         sim = self.scenario.simulation
         folder = OutputFolder.create(out_dir, self.scenario, overwrite=overwrite) if out_dir is not None else None
         bar = Progress(sim.t_end, enabled=progress)
-        try:
-            k = sim.diagnostics_interval
+        observers = list(observers)
+        k = sim.diagnostics_interval
+        last_diag_step = self.step_count
+
+        def diagnose() -> dict:
+            nonlocal last_diag_step
+            d = self.diagnostics()
+            last_diag_step = d["step"]
             if folder is not None:
-                folder.write_diagnostics(self.diagnostics())
+                folder.write_diagnostics(d)
+            return d
+
+        def output() -> None:
+            if folder is not None:
                 folder.write_snapshot(self.time, self.field("position"), self.fields())
-            n_out = round((sim.t_end - self.time) / sim.output_interval)
-            output_times = [self.time + (i + 1) * sim.output_interval for i in range(max(n_out, 0))]
-            if not output_times or output_times[-1] < sim.t_end * (1 - 1e-12):
-                output_times.append(sim.t_end)
-            output_times[-1] = sim.t_end
-            last_diag_step = self.step_count
+            for o in observers:
+                o.on_output(self)
 
-            def on_chunk(c: dict) -> None:
-                nonlocal last_diag_step
-                d = None
-                if c["step"] - last_diag_step >= k:
-                    d = self.diagnostics()
-                    last_diag_step = c["step"]
-                    if folder is not None:
-                        folder.write_diagnostics(d)
-                bar.update(c, d)
+        def on_chunk(c: dict) -> None:
+            d = diagnose() if c["step"] - last_diag_step >= k else None
+            bar.update(c, d)
+            for o in observers:
+                o.on_chunk(self, c, d)
 
-            for t_out in output_times:
+        try:
+            for o in observers:
+                o.on_start(self)
+            d0 = diagnose()
+            bar.update(self.clock.read(), d0)
+            output()
+            for t_out in self.output_times():
                 if t_out <= self.time:
                     continue
                 self.advance_to(t_out, chunk=k, on_chunk=on_chunk, max_steps=sim.max_steps)
-                if folder is not None:
-                    if self.step_count != last_diag_step:
-                        folder.write_diagnostics(self.diagnostics())
-                        last_diag_step = self.step_count
-                    folder.write_snapshot(self.time, self.field("position"), self.fields())
+                if self.step_count != last_diag_step:
+                    diagnose()
+                output()
                 if sim.max_steps is not None and self.step_count >= sim.max_steps:
                     break
         finally:
             bar.close()
+            for o in observers:
+                o.on_end(self)
             if folder is not None:
                 folder.close()
         return folder.path if folder is not None else None
+
+    def output_times(self) -> list[float]:
+        """Output times from the start: every ``output_interval``, and ``t_end`` itself."""
+        sim = self.scenario.simulation
+        n = int(math.floor(sim.t_end / sim.output_interval * (1 + 1e-12)))
+        times = [(i + 1) * sim.output_interval for i in range(n)]
+        if not times or times[-1] < sim.t_end * (1 - 1e-12):
+            times.append(sim.t_end)
+        times[-1] = sim.t_end
+        return times
+
+
+class Observer:
+    """Something that watches a run (viewer, checkpointer). Override what you need."""
+
+    def on_start(self, sim: Simulation) -> None: ...
+
+    def on_chunk(self, sim: Simulation, clock: dict, diagnostics: dict | None) -> None: ...
+
+    def on_output(self, sim: Simulation) -> None: ...
+
+    def on_end(self, sim: Simulation) -> None: ...
