@@ -10,7 +10,8 @@ wp.config.enable_backward = False
 wp.config.log_level = wp.LOG_ERROR
 
 #: Every file of device code; each has ``build(precision)``.
-KERNEL_FILES = ("sph_kernel", "density", "eos", "momentum_energy", "integrate")
+KERNEL_FILES = ("sph_kernel", "density", "eos", "strength", "momentum_energy", "integrate", "boundary",
+                "diagnostics")
 
 
 def modules(precision: str) -> list:

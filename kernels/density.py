@@ -3,12 +3,15 @@
 - Summation (Monaghan 1992, ARA&A 30, 543, eq. 2.7): rho_i = sum_j m_j W(r_ij, h_ij),
   self term included, h_ij = (h_i + h_j)/2.
 - Velocity gradient (Libersky & Petschek 1991; Randles & Libersky 1996, eq. 14):
-  (grad v)_i^{ab} = sum_j (m_j / rho_j) (v_j - v_i)^a (grad_i W_ij)^b, written as the 3x3
-  tensor L_i with L^{ab} = d v^a / d x^b. Unused dimensions stay zero.
+  L_i = sum_j (m_j / rho_j) (v_j - v_i) (x) grad_i W_ij, the 3x3 tensor with
+  L^{ab} = d v^a / d x^b. Unused dimensions stay zero.
+  With the kernel-gradient correction (Randles & Libersky 1996, eq. 17; Bonet & Lok 1999,
+  eq. 36) it is right-multiplied by the inverse of M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij,
+  which makes it exact for linear velocity fields (first-order consistency), at free surfaces too.
 - Continuity (Monaghan 1992, eq. 2.9, in the volume-weighted form that stays accurate across
-  density jumps such as nylon on basalt): d rho_i/dt = -rho_i tr(L_i)
-  = rho_i sum_j (m_j/rho_j) (v_i - v_j) . grad_i W_ij.
+  density jumps such as nylon on basalt): d rho_i/dt = -rho_i tr(L_i).
 
+Neighbours include the mirror images across boundary planes (kernels/boundary.py).
 Particles are visited in hash-grid cell order (``hash_grid_point_id``) for memory locality.
 """
 
@@ -17,7 +20,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import sph_kernel
+from . import boundary, sph_kernel
 from .types import module_name, real_types
 
 
@@ -26,48 +29,78 @@ def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
     K = sph_kernel.build(precision)
+    B = boundary.build(precision)
+    Plane = B.Plane
     M = module_name("density", precision)
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
 
     @wp.kernel(module=M)
     def summation_density(grid: wp.uint64, x: wp.array(dtype=vec3), mass: wp.array(dtype=Real),
-                          h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), p: SPHParams,
+                          h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
+                          p: SPHParams,
                           # outputs
                           rho: wp.array(dtype=Real)):
-        """rho_i = sum_j m_j W(|x_i - x_j|, (h_i + h_j)/2)  (kg/m^d)."""
+        """rho_i = sum_j m_j W(|x_i - x_j|, (h_i + h_j)/2)  (kg/m^d), images included."""
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
         hi = h[i]
+        radius = Real(SUPPORT) * h_max[0]
         total = Real(0.0)
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            hij = Real(0.5) * (hi + h[j])
-            r = wp.length(xi - x[j])
-            if r < Real(SUPPORT) * hij:
-                total += mass[j] * K.kernel_w(r, hij, p)
+        for img in range(planes.shape[0] + 1):
+            q = xi
+            if img > 0:
+                q = B.mirror_point(planes[img - 1], xi)
+            if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
+                for j in wp.hash_grid_query(grid, q, radius):
+                    hij = Real(0.5) * (hi + h[j])
+                    r = wp.length(q - x[j])  # |x_i - image(x_j)| = |image(x_i) - x_j|
+                    if r < Real(SUPPORT) * hij:
+                        total += mass[j] * K.kernel_w(r, hij, p)
         rho[i] = total
 
     @wp.kernel(module=M)
     def velocity_gradient(grid: wp.uint64, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
                           mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
-                          h_max: wp.array(dtype=Real), p: SPHParams,
+                          h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane), corrected: int,
+                          p: SPHParams,
                           # outputs
                           grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real)):
-        """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij  (1/s); drho/dt = -rho tr(L)."""
+        """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [M_i^-1]  (1/s); drho/dt = -rho tr(L)."""
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
         vi = v[i]
         hi = h[i]
+        radius = Real(SUPPORT) * h_max[0]
         L = mat33()
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            if j != i:
-                hij = Real(0.5) * (hi + h[j])
-                rij = xi - x[j]
-                r = wp.length(rij)
-                if r < Real(SUPPORT) * hij:
-                    gw = K.kernel_gradient(rij, r, hij, p)
-                    L += (mass[j] / rho[j]) * wp.outer(v[j] - vi, gw)
+        Mc = mat33()
+        for img in range(planes.shape[0] + 1):
+            P = wp.identity(n=3, dtype=Real)
+            q = xi
+            if img > 0:
+                P = B.reflection(planes[img - 1])
+                q = B.mirror_point(planes[img - 1], xi)
+            if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
+                for j in wp.hash_grid_query(grid, q, radius):
+                    if j != i or img > 0:
+                        hij = Real(0.5) * (hi + h[j])
+                        # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
+                        rij = P @ (q - x[j])
+                        r = wp.length(rij)
+                        if r < Real(SUPPORT) * hij and r > Real(0.0):
+                            gw = K.kernel_gradient(rij, r, hij, p)
+                            vol = mass[j] / rho[j]
+                            L += vol * wp.outer(P @ v[j] - vi, gw)
+                            Mc -= vol * wp.outer(rij, gw)
+        if corrected != 0:
+            if p.dimension < 3:
+                Mc[2, 2] = Real(1.0)
+            if p.dimension < 2:
+                Mc[1, 1] = Real(1.0)
+            det = wp.determinant(Mc)
+            if wp.abs(det) > Real(1.0e-3):
+                L = L @ wp.inverse(Mc)
         grad_v[i] = L
         drho_dt[i] = -rho[i] * wp.trace(L)
 

@@ -19,6 +19,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import boundary
 from .types import module_name, real_types
 
 #: The CFL step may grow by at most this factor from one step to the next.
@@ -29,21 +30,26 @@ DT_GROWTH = 1.25
 def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, vec3, mat33 = T.Real, T.vec3, T.mat33
+    Bd = boundary.build(precision)
     M = module_name("integrate", precision)
     growth = DT_GROWTH
 
     @wp.kernel(module=M)
     def kick_drift_positions(dt: wp.array(dtype=wp.float64), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
-                             accel: wp.array(dtype=vec3),
+                             accel: wp.array(dtype=vec3), constraint_mask: wp.array(dtype=vec3),
+                             constraint_velocity: wp.array(dtype=vec3),
                              # outputs
                              x_new: wp.array(dtype=vec3), v_half: wp.array(dtype=vec3),
                              v_pred: wp.array(dtype=vec3)):
+        """Half kick and drift; prescribed velocity components (kernels/boundary.py) override."""
         i = wp.tid()
         d = Real(dt[0])
-        vh = v[i] + (Real(0.5) * d) * accel[i]
+        m = constraint_mask[i]
+        c = constraint_velocity[i]
+        vh = Bd.constrain(v[i] + (Real(0.5) * d) * accel[i], m, c)
         x_new[i] = x[i] + d * vh
         v_half[i] = vh
-        v_pred[i] = v[i] + d * accel[i]
+        v_pred[i] = Bd.constrain(v[i] + d * accel[i], m, c)
 
     @wp.kernel(module=M)
     def kick_scalar(dt: wp.array(dtype=wp.float64), y: wp.array(dtype=Real), rate: wp.array(dtype=Real),
@@ -65,10 +71,11 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.kernel(module=M)
     def final_kick_vector(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=vec3),
+                          constraint_mask: wp.array(dtype=vec3), constraint_velocity: wp.array(dtype=vec3),
                           # in-out
                           y: wp.array(dtype=vec3)):
         i = wp.tid()
-        y[i] = y[i] + (Real(0.5) * Real(dt[0])) * rate[i]
+        y[i] = Bd.constrain(y[i] + (Real(0.5) * Real(dt[0])) * rate[i], constraint_mask[i], constraint_velocity[i])
 
     @wp.kernel(module=M)
     def final_kick_scalar(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=Real),

@@ -14,6 +14,10 @@ Artificial viscosity (Monaghan 1992, eq. 4.1): for v_ij . r_ij < 0,
     mu_ij = h_ij v_ij . r_ij / (r_ij^2 + eta^2 h_ij^2),
     Pi_ij = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij,  and 0 otherwise.
 
+Artificial stress (kernels/strength.py; Monaghan 2000) adds f_ij^n (R_i + R_j) to A_ij, with
+f_ij = W(r_ij)/W(dp_ij); boundary images (kernels/boundary.py) take part as neighbours, and
+walls with friction add the Coulomb term of kernels/boundary.py.
+
 Time step (Monaghan 1989, J. Comput. Phys. 82, 1, eq. 2.13 with the force criterion):
     dt_i = cfl min( h_i / (c_i + 0.6 (alpha c_i + beta max_j |mu_ij|)), sqrt(h_i / |a_i|) ),
 with c_i the longitudinal speed sqrt(c^2 + 4G/(3 rho)) for solids. The minimum over particles
@@ -28,7 +32,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import sph_kernel
+from . import boundary, sph_kernel
 from .types import module_name, real_types
 
 
@@ -38,6 +42,8 @@ def build(precision: str) -> SimpleNamespace:
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec2 = wp.types.vector(2, Real)
     K = sph_kernel.build(precision)
+    B = boundary.build(precision)
+    Plane = B.Plane
     M = module_name("momentum_energy", precision)
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
     four_thirds = 4.0 / 3.0  # folded in Python: `4.0 / 3.0` in a kernel is float32 arithmetic
@@ -71,7 +77,9 @@ def build(precision: str) -> SimpleNamespace:
                         mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
                         h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
                         stress: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
-                        materials: wp.array(dtype=MaterialParams), p: SPHParams,
+                        materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
+                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real), art_n: Real,
+                        use_art_stress: int, dt: wp.array(dtype=wp.float64), p: SPHParams,
                         # outputs
                         accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
                         dt_signal: wp.array(dtype=Real)):
@@ -84,25 +92,44 @@ def build(precision: str) -> SimpleNamespace:
         rhoi = rho[i]
         ci = sound_speed[i]
         si = stress[i] / (rhoi * rhoi)
+        Ri = art_stress[i]
+        radius = Real(SUPPORT) * h_max[0]
         a = vec3()
+        a_friction = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            if j != i:
-                hij = Real(0.5) * (hi + h[j])
-                rij = xi - x[j]
-                r = wp.length(rij)
-                if r < Real(SUPPORT) * hij:
-                    gw = K.kernel_gradient(rij, r, hij, p)
-                    vij = vi - v[j]
-                    rhoj = rho[j]
-                    av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + sound_speed[j]),
-                                              Real(0.5) * (rhoi + rhoj), p)
-                    mu_max = wp.max(mu_max, av[1])
-                    A = si + stress[j] / (rhoj * rhoj) - av[0] * wp.identity(n=3, dtype=Real)
-                    force = mass[j] * (A * gw)
-                    a += force
-                    de -= Real(0.5) * wp.dot(vij, force)
+        for img in range(planes.shape[0] + 1):
+            P = wp.identity(n=3, dtype=Real)
+            q = xi
+            if img > 0:
+                P = B.reflection(planes[img - 1])
+                q = B.mirror_point(planes[img - 1], xi)
+            if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
+                a_img = vec3()
+                for j in wp.hash_grid_query(grid, q, radius):
+                    if j != i or img > 0:
+                        hij = Real(0.5) * (hi + h[j])
+                        rij = P @ (q - x[j])  # x_i - image(x_j)
+                        r = wp.length(rij)
+                        if r < Real(SUPPORT) * hij and r > Real(0.0):
+                            gw = K.kernel_gradient(rij, r, hij, p)
+                            vij = vi - P @ v[j]
+                            rhoj = rho[j]
+                            av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + sound_speed[j]),
+                                                      Real(0.5) * (rhoi + rhoj), p)
+                            mu_max = wp.max(mu_max, av[1])
+                            A = si + P @ stress[j] @ P / (rhoj * rhoj) - av[0] * wp.identity(n=3, dtype=Real)
+                            if use_art_stress != 0:
+                                dp = Real(0.5) * (spacing[i] + spacing[j])
+                                f = K.kernel_w(r, hij, p) / K.kernel_w(dp, hij, p)
+                                A += wp.pow(f, art_n) * (Ri + P @ art_stress[j] @ P)
+                            force = mass[j] * (A @ gw)
+                            a_img += force
+                            de -= Real(0.5) * wp.dot(vij, force)
+                a += a_img
+                if img > 0:
+                    a_friction += B.wall_friction(vi, a_img, planes[img - 1], Real(dt[0]))
+        a += a_friction
         accel[i] = a
         de_dt[i] = de
         mat = materials[material_id[i]]

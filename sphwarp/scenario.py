@@ -115,13 +115,32 @@ class SimulationConfig(_Model):
     max_steps: int | None = F(None, "steps", "stop after this many steps (default: no limit)", ge=1)
     dt_initial: float | None = F(None, "s", "first time step (default: from the CFL condition)", gt=0)
     name: str = F("scenario", "-", "run name (default: the file stem)")
+    checkpoint_interval: float | None = F(None, "s", "simulated time between checkpoints (default: only at the "
+                                          "end and on interrupt)", gt=0)
+    checkpoint_wall_interval: float = F(600.0, "s", "wall-clock time between checkpoints", gt=0)
+    watchdog_interval: int | None = F(None, "steps", "steps between NaN/domain/neighbour checks (default: "
+                                      "diagnostics_interval)", ge=1)
+    dt_floor: float | None = F(None, "s", "stop when the CFL time step falls below this (default: 1e-6 "
+                               "times the first time step)", gt=0)
+    domain_factor: float = F(10.0, "-", "stop when a particle leaves the initial bounding box enlarged by "
+                             "this many times its size on every side", gt=0)
 
     @model_validator(mode="after")
     def _resolve(self) -> SimulationConfig:
         if self.output_interval is None:
             self.output_interval = self.t_end / 10.0
+        problems = []
         if self.output_interval > self.t_end:
-            _fail(("output_interval", f"output_interval ({self.output_interval}) exceeds t_end ({self.t_end})"))
+            problems.append(("output_interval", f"output_interval ({self.output_interval}) exceeds t_end ({self.t_end})"))
+        if self.dt_initial is not None and self.dt_initial > self.output_interval:
+            problems.append(("dt_initial", f"dt_initial ({self.dt_initial}) exceeds output_interval "
+                                           f"({self.output_interval})"))
+        if self.dt_floor is not None and self.dt_floor >= self.t_end:
+            problems.append(("dt_floor", f"dt_floor ({self.dt_floor}) must be below t_end ({self.t_end})"))
+        if self.dt_floor is not None and self.dt_initial is not None and self.dt_floor >= self.dt_initial:
+            problems.append(("dt_floor", f"dt_floor ({self.dt_floor}) must be below dt_initial ({self.dt_initial})"))
+        if problems:
+            _fail(*problems)
         return self
 
 
@@ -135,6 +154,9 @@ class SPHConfig(_Model):
     alpha: float = F(1.0, "-", "Monaghan artificial viscosity, linear term", ge=0)
     beta: float = F(2.0, "-", "Monaghan artificial viscosity, quadratic term", ge=0)
     grid_cells: int = F(128, "cells", "hash grid resolution per axis", ge=8)
+    artificial_stress: float = F(0.3, "-", "Monaghan artificial stress epsilon for solids (0: off)", ge=0, le=1)
+    artificial_stress_exponent: float = F(4.0, "-", "exponent n of f_ij^n in the artificial stress", gt=0)
+    gradient_correction: bool = F(False, "-", "Randles-Libersky corrected velocity gradient (first-order consistent)")
 
 
 # -------------------------------------------------------------------------------- materials
@@ -309,6 +331,68 @@ class BodyConfig(_Model):
     def _vector(cls, v: Any) -> Any:
         return {"type": "constant", "value": v} if isinstance(v, (list, tuple)) else v
 
+    @model_validator(mode="after")
+    def _resolvable(self) -> BodyConfig:
+        size = _shape_size(self.shape)
+        if size is not None and self.dx > size:
+            _fail(("dx", f"dx ({self.dx}) exceeds the smallest size of the {self.shape.type} ({size:.6g}): "
+                         "the body would hold no particle or a single row"))
+        return self
+
+
+def _shape_size(shape: Any) -> float | None:
+    """The smallest extent of a shape in m (thickness, diameter), None when unknown (meshes)."""
+    if isinstance(shape, Segment):
+        return shape.end - shape.start
+    if isinstance(shape, (Rectangle, Box)):
+        return float(np.min(np.subtract(shape.max, shape.min)))
+    if isinstance(shape, (Circle, Sphere)):
+        return 2.0 * shape.radius
+    if isinstance(shape, Ring):
+        return shape.outer_radius - shape.inner_radius if shape.inner_radius > 0 else 2.0 * shape.outer_radius
+    if isinstance(shape, Cylinder):
+        return min(2.0 * shape.radius, shape.length)
+    return None
+
+
+# ------------------------------------------------------------------------------- boundaries
+class Region(_Model):
+    """An axis-aligned box selecting particles by their initial position."""
+    min: PadVec3 = F(unit="m", text="region: lower corner (1D/2D: fewer components)")
+    max: PadVec3 = F(unit="m", text="region: upper corner (> min)")
+
+
+class VelocityBoundary(_Model):
+    """Prescribed velocity on the particles of a body inside a region (grip, clamp, piston)."""
+    type: Literal["velocity"] = F(unit="-", text="boundary kind")
+    body: str = F(unit="-", text="velocity: name of the body whose particles are driven")
+    region: Region | None = F(None, "m", "velocity: box {min, max} selecting particles at t = 0 (default: all)")
+    velocity: PadVec3 = F(ZERO3, "m/s", "velocity: the prescribed velocity")
+    components: list[Literal["x", "y", "z"]] = F(["x", "y", "z"], "-", "velocity: components prescribed",
+                                                  min_length=1)
+
+
+class WallBoundary(_Model):
+    """Rigid planar wall through ``point`` with unit ``normal`` pointing into the material."""
+    type: Literal["wall", "symmetry"] = F(unit="-", text="boundary kind: wall, or symmetry (a frictionless wall)")
+    point: PadVec3 = F(unit="m", text="wall/symmetry: a point on the plane")
+    normal: PadVec3 = F(unit="-", text="wall/symmetry: normal pointing into the material (normalised)")
+    friction: float = F(0.0, "-", "wall: Coulomb friction coefficient (0: frictionless)", ge=0)
+
+    @model_validator(mode="after")
+    def _check(self) -> WallBoundary:
+        n = np.asarray(self.normal, dtype=float)
+        norm = float(np.linalg.norm(n))
+        if norm == 0.0:
+            _fail(("normal", "normal must not be zero"))
+        self.normal = tuple(float(c) for c in n / norm)
+        if self.type == "symmetry" and self.friction != 0.0:
+            _fail(("friction", "a symmetry plane has no friction"))
+        return self
+
+
+Boundary = Annotated[Union[VelocityBoundary, WallBoundary], Field(discriminator="type")]
+
 
 def _cross_problems(dimension: Any, materials: Any, bodies: Any) -> list[tuple[str, str]]:
     """Checks across tables; tolerant of raw (unvalidated) data so the loader can run them too."""
@@ -340,6 +424,8 @@ class Scenario(_Model):
     sph: SPHConfig = F(default_factory=SPHConfig, unit="-", text="SPH discretisation")
     materials: dict[str, MaterialConfig] = F(default_factory=dict, unit="-", text="named material tables")
     bodies: list[BodyConfig] = F(unit="-", text="the bodies (at least one)", min_length=1)
+    boundaries: list[Boundary] = F(default_factory=list, unit="-",
+                                   text="prescribed velocities, rigid walls, symmetry planes")
     _source: str = PrivateAttr("<dict>")
 
     @model_validator(mode="after")
@@ -350,10 +436,20 @@ class Scenario(_Model):
         for i, body in enumerate(self.bodies):
             if body.name is None:
                 body.name = f"body{i}"
+        names = [b.name for b in self.bodies]
+        bad = [(f"boundaries.{k}.body", f"unknown body {b.body!r}; bodies: {', '.join(names)}")
+               for k, b in enumerate(self.boundaries) if isinstance(b, VelocityBoundary) and b.body not in names]
+        if bad:
+            _fail(*bad)
         resolved = {n: m.resolve(n) for n, m in self.materials.items()}
         for n in self.material_names():
             if n not in resolved:
                 resolved[n] = library_material(n)
+        gas = [(f"bodies.{i}.internal_energy", f"body {b.name!r} is an ideal gas ({b.material}) at zero internal "
+                "energy: it has no pressure and no sound speed; give internal_energy > 0")
+               for i, b in enumerate(self.bodies) if resolved[b.material].eos == "ideal_gas" and b.internal_energy <= 0]
+        if gas:
+            _fail(*gas)
         self.materials = {n: MaterialConfig(**m.as_dict()) for n, m in resolved.items()}
         return self
 
@@ -694,6 +790,8 @@ def reference_table() -> str:
         rows += _rows("bodies[].shape.", shape, skip=("type",))
     for name, vel in VELOCITIES.items():
         rows += _rows("bodies[].velocity.", vel, skip=("type",))
+    rows += _rows("boundaries[].", VelocityBoundary) + _rows("boundaries[].", WallBoundary, skip=("type",))
+    rows += _rows("boundaries[].region.", Region)
     seen, out = set(), ["| key | type | default | unit/description |", "|---|---|---|---|"]
     for row in rows:
         if row[0] + row[3] not in seen:

@@ -19,6 +19,7 @@ import numpy as np
 import warp as wp
 
 from sphwarp import geometry
+from sphwarp.kernels import boundary as boundary_kernels
 from sphwarp.materials import material_params
 from sphwarp.scenario import Scenario, load_scenario, scenario_from_dict
 from sphwarp.state import STATE_FIELDS, Clock, Model, State
@@ -55,9 +56,13 @@ class Simulation:
         self.dimension = sim.dimension
         self.precision = sim.precision
         self._build_particles()
+        solid = any(m.shear_modulus > 0.0 for m in self.materials)
         self.config = StepperConfig(
             dimension=sim.dimension, kernel=sph.kernel, density=sph.density, adaptive_h=sph.adaptive_h,
-            h_factor=sph.h_factor, av_alpha=sph.alpha, av_beta=sph.beta, cfl=sim.cfl, grid_cells=sph.grid_cells)
+            h_factor=sph.h_factor, av_alpha=sph.alpha, av_beta=sph.beta, cfl=sim.cfl, grid_cells=sph.grid_cells,
+            strength=solid, gradient_correction=sph.gradient_correction,
+            artificial_stress=sph.artificial_stress if solid else 0.0,
+            artificial_stress_exponent=sph.artificial_stress_exponent)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
         self.clock = Clock(self.precision, self.device)
         self._states = (self.state, State(self.n_particles, self.precision, self.device))
@@ -82,7 +87,7 @@ class Simulation:
         materials = sc.materials_resolved()
         names = sc.material_names()
         self.materials = [materials[n] for n in names]
-        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("x", "v", "m", "h", "rho", "e", "mat", "body")}
+        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("x", "v", "m", "h", "rho", "e", "mat", "body", "dx")}
         for b, body in enumerate(sc.bodies):
             mat = materials[body.material]
             x = geometry.fill_shape(body.shape, body.dx, d, body.lattice)
@@ -98,7 +103,9 @@ class Simulation:
             cols["e"].append(np.full(n, body.internal_energy))
             cols["mat"].append(np.full(n, names.index(body.material), dtype=np.int32))
             cols["body"].append(np.full(n, b, dtype=np.int32))
+            cols["dx"].append(np.full(n, body.dx))
         data = {k: np.concatenate(v) for k, v in cols.items()}
+        mask, prescribed, planes = self._boundaries(data)
         dev, prec = self.device, self.precision
         T = self.stepper_types = __import__("sphwarp.kernels.types", fromlist=["real_types"]).real_types(prec)
         fdt = T.np_dtype
@@ -108,6 +115,10 @@ class Simulation:
             body_id=wp.array(data["body"], dtype=wp.int32, device=dev),
             materials=wp.array([material_params(m, prec) for m in self.materials], dtype=T.MaterialParams,
                                device=dev),
+            spacing=wp.array(data["dx"].astype(fdt), dtype=T.Real, device=dev),
+            constraint_mask=wp.array(mask.astype(fdt), dtype=T.vec3, device=dev),
+            constraint_velocity=wp.array(prescribed.astype(fdt), dtype=T.vec3, device=dev),
+            planes=wp.array(planes, dtype=boundary_kernels.build(prec).Plane, device=dev),
             material_names=names, body_names=[b.name for b in sc.bodies], dimension=self.dimension, precision=prec)
         state = State(len(data["m"]), prec, dev)
         state.position.assign(data["x"].astype(fdt))
@@ -117,6 +128,37 @@ class Simulation:
         state.smoothing_length.assign(data["h"].astype(fdt))
         self.state = state
         self._h_max0 = float(data["h"].max())
+
+    def _boundaries(self, data: dict) -> tuple[np.ndarray, np.ndarray, list]:
+        """Per-particle velocity constraints and the mirror planes of the scenario's boundaries."""
+        from sphwarp.scenario import VelocityBoundary
+
+        n = len(data["m"])
+        mask = np.zeros((n, 3))
+        prescribed = np.zeros((n, 3))
+        planes = []
+        Plane = boundary_kernels.build(self.precision).Plane
+        names = [b.name for b in self.scenario.bodies]
+        for k, b in enumerate(self.scenario.boundaries):
+            if isinstance(b, VelocityBoundary):
+                sel = data["body"] == names.index(b.body)
+                if b.region is not None:
+                    lo, hi = np.asarray(b.region.min), np.asarray(b.region.max)
+                    d = self.dimension
+                    sel &= np.all((data["x"][:, :d] >= lo[:d]) & (data["x"][:, :d] <= hi[:d]), axis=1)
+                if not sel.any():
+                    raise SimulationError(f"boundaries.{k} selects no particle of body {b.body!r}")
+                for c in b.components:
+                    a = "xyz".index(c)
+                    mask[sel, a] = 1.0
+                    prescribed[sel, a] = b.velocity[a]
+            else:
+                p = Plane()
+                p.normal = b.normal
+                p.offset = float(np.dot(b.normal, b.point))
+                p.friction = b.friction
+                planes.append(p)
+        return mask, prescribed, planes
 
     def _check_first_step(self) -> None:
         c = self.clock.read()

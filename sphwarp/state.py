@@ -23,6 +23,10 @@ class Model:
         material_id: (N,) int32, index into ``materials``.
         body_id: (N,) int32, index of the scenario body the particle came from.
         materials: (n_materials,) MaterialParams structs.
+        spacing: (N,) Real, the particle's initial lattice spacing dx in m (artificial stress).
+        constraint_mask: (N,) vec3, 1 where a velocity component is prescribed, else 0.
+        constraint_velocity: (N,) vec3, the prescribed velocity in m/s (where masked).
+        planes: (n_planes,) boundary.Plane structs: rigid walls and symmetry planes.
         material_names: names in material-id order.
         body_names: names in body-id order.
         dimension: 1, 2 or 3.
@@ -33,6 +37,10 @@ class Model:
     material_id: wp.array
     body_id: wp.array
     materials: wp.array
+    spacing: wp.array
+    constraint_mask: wp.array
+    constraint_velocity: wp.array
+    planes: wp.array
     material_names: list[str]
     body_names: list[str]
     dimension: int

@@ -3,8 +3,13 @@
 ``Stepper.step(state_in, state_out, clock)`` advances ``state_in`` by ``clock.dt`` into
 ``state_out`` with the kick-drift-kick scheme of kernels/integrate.py. The time step is on the
 device (``clock``), so a step needs no host synchronisation and can be captured as a graph.
-Model switches (density by summation or continuity, adaptive h) are chosen here, when the
-stepper is built, never inside kernels.
+Model switches (density by summation or continuity, adaptive h, strength, artificial stress,
+gradient correction) are chosen here, when the stepper is built, never inside kernels.
+
+Order of one step: kick-drift (v, x, e, rho, S; prescribed velocities applied) -> neighbour grid
+-> density -> EOS -> velocity gradient -> stress rate -> effective stress (-p I + S, damage)
+-> artificial stress -> momentum and energy (+ CFL signal) -> final kick -> plasticity
+(radial return, plastic strain) -> next dt.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from sphwarp.kernels import density as density_kernels
 from sphwarp.kernels import eos as eos_kernels
 from sphwarp.kernels import integrate as integrate_kernels
 from sphwarp.kernels import momentum_energy as momentum_kernels
+from sphwarp.kernels import strength as strength_kernels
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
 from sphwarp.neighbors import NeighborGrid
 from sphwarp.state import Clock, Model, State
@@ -37,6 +43,10 @@ class StepperConfig:
     cfl: float = 0.3
     grid_cells: int = 128
     dt_max: float = 1.0e30
+    strength: bool = False  # evolve S (some material has a shear modulus)
+    gradient_correction: bool = False  # Randles-Libersky corrected velocity gradient
+    artificial_stress: float = 0.0  # Monaghan epsilon (0: off)
+    artificial_stress_exponent: float = 4.0  # n in f_ij^n
 
 
 class Stepper:
@@ -53,6 +63,7 @@ class Stepper:
         self.k_eos = eos_kernels.build(precision)
         self.k_momentum = momentum_kernels.build(precision)
         self.k_integrate = integrate_kernels.build(precision)
+        self.k_strength = strength_kernels.build(precision)
         p = T.SPHParams()
         p.dimension = config.dimension
         p.kernel_type = KERNEL_TYPES[config.kernel]
@@ -72,7 +83,9 @@ class Stepper:
         self.v_pred = wp.zeros(n, dtype=T.vec3, device=self.device)
         self.e_pred = wp.zeros(n, dtype=T.Real, device=self.device)
         self.rho_pred = wp.zeros(n, dtype=T.Real, device=self.device)
+        self.S_pred = wp.zeros(n, dtype=T.mat33, device=self.device)
         self.stress = wp.zeros(n, dtype=T.mat33, device=self.device)
+        self.art_stress = wp.zeros(n, dtype=T.mat33, device=self.device)
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
 
     # -- the physics, one launch per function ------------------------------------------------
@@ -82,7 +95,7 @@ class Stepper:
     def eval_summation_density(self, x, h, out_rho) -> None:
         m = self.model
         wp.launch(self.k_density.summation_density, dim=self.n,
-                  inputs=[self.grid.id, x, m.mass, h, self.h_max, self.params], outputs=[out_rho],
+                  inputs=[self.grid.id, x, m.mass, h, self.h_max, m.planes, self.params], outputs=[out_rho],
                   device=self.device)
 
     def eval_smoothing_length(self, rho, out_h) -> None:
@@ -97,8 +110,27 @@ class Stepper:
 
     def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
         wp.launch(self.k_density.velocity_gradient, dim=self.n,
-                  inputs=[self.grid.id, x, v, self.model.mass, rho, h, self.h_max, self.params],
+                  inputs=[self.grid.id, x, v, self.model.mass, rho, h, self.h_max, self.model.planes,
+                          int(self.config.gradient_correction), self.params],
                   outputs=[out.velocity_gradient, out.density_rate], device=self.device)
+
+    def eval_stress_rate(self, velocity_gradient, deviatoric_stress, out: State) -> None:
+        m = self.model
+        wp.launch(self.k_strength.stress_rate, dim=self.n,
+                  inputs=[velocity_gradient, deviatoric_stress, m.material_id, m.materials],
+                  outputs=[out.stress_rate], device=self.device)
+
+    def apply_plasticity(self, internal_energy, deviatoric_stress, plastic_strain, accumulate: bool) -> None:
+        m = self.model
+        wp.launch(self.k_strength.radial_return, dim=self.n,
+                  inputs=[m.material_id, m.materials, internal_energy, int(accumulate)],
+                  outputs=[deviatoric_stress, plastic_strain], device=self.device)
+
+    def eval_artificial_stress(self, rho) -> None:
+        m = self.model
+        wp.launch(self.k_strength.artificial_stress, dim=self.n,
+                  inputs=[self.stress, rho, self.T.Real(self.config.artificial_stress), m.material_id, m.materials],
+                  outputs=[self.art_stress], device=self.device)
 
     def eval_effective_stress(self, pressure, deviatoric_stress, damage) -> None:
         wp.launch(self.k_momentum.effective_stress, dim=self.n, inputs=[pressure, deviatoric_stress, damage],
@@ -110,7 +142,9 @@ class Stepper:
                   device=self.device)
         wp.launch(self.k_momentum.momentum_energy, dim=self.n,
                   inputs=[self.grid.id, x, v, m.mass, rho, h, self.h_max, sound_speed, self.stress,
-                          m.material_id, m.materials, self.params],
+                          m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
+                          self.T.Real(self.config.artificial_stress_exponent),
+                          int(self.config.artificial_stress > 0.0), clock.dt, self.params],
                   outputs=[out.acceleration, out.energy_rate, clock.dt_signal], device=self.device)
 
     def choose_dt(self, clock: Clock) -> None:
@@ -132,7 +166,11 @@ class Stepper:
         h = out.smoothing_length
         self.eval_equation_of_state(rho, e, out)
         self.eval_velocity_gradient(x, v, rho, h, out)
+        if cfg.strength:
+            self.eval_stress_rate(out.velocity_gradient, deviatoric_stress, out)
         self.eval_effective_stress(out.pressure, deviatoric_stress, damage)
+        if cfg.artificial_stress > 0.0:
+            self.eval_artificial_stress(rho)
         self.eval_momentum_energy(x, v, rho, h, out.sound_speed, clock, out)
 
     def initialize(self, state: State, clock: Clock) -> None:
@@ -146,8 +184,10 @@ class Stepper:
         K = self.k_integrate
         dev, n = self.device, self.n
         cfg = self.config
+        m = self.model
         wp.launch(K.kick_drift_positions, dim=n, inputs=[clock.dt, state_in.position, state_in.velocity,
-                                                        state_in.acceleration],
+                                                        state_in.acceleration, m.constraint_mask,
+                                                        m.constraint_velocity],
                   outputs=[state_out.position, state_out.velocity, self.v_pred], device=dev)
         wp.launch(K.kick_scalar, dim=n, inputs=[clock.dt, state_in.internal_energy, state_in.energy_rate],
                   outputs=[state_out.internal_energy, self.e_pred], device=dev)
@@ -156,21 +196,34 @@ class Stepper:
                       outputs=[state_out.density, self.rho_pred], device=dev)
         # h is re-derived from the density when adaptive; the summation uses the previous h.
         wp.copy(state_out.smoothing_length, state_in.smoothing_length)
+        S_pred = state_in.deviatoric_stress
+        if cfg.strength:
+            wp.launch(K.kick_tensor, dim=n, inputs=[clock.dt, state_in.deviatoric_stress, state_in.stress_rate],
+                      outputs=[state_out.deviatoric_stress, self.S_pred], device=dev)
+            self.apply_plasticity(self.e_pred, self.S_pred, state_in.plastic_strain, accumulate=False)
+            S_pred = self.S_pred
+        else:
+            wp.copy(state_out.deviatoric_stress, state_in.deviatoric_stress)
         # Fields no model evolves yet are carried over unchanged.
-        wp.copy(state_out.deviatoric_stress, state_in.deviatoric_stress)
         wp.copy(state_out.damage, state_in.damage)
         wp.copy(state_out.plastic_strain, state_in.plastic_strain)
         wp.launch(K.advance_time, dim=1, inputs=[clock.dt, clock.t_stop], outputs=[clock.time, clock.step],
                   device=dev)
         self.evaluate_rates(state_out.position, self.v_pred, self.rho_pred, self.e_pred,
-                            state_out.deviatoric_stress, state_out.damage, clock, state_out)
-        wp.launch(K.final_kick_vector, dim=n, inputs=[clock.dt, state_out.acceleration],
+                            S_pred, state_out.damage, clock, state_out)
+        wp.launch(K.final_kick_vector, dim=n, inputs=[clock.dt, state_out.acceleration, m.constraint_mask,
+                                                     m.constraint_velocity],
                   outputs=[state_out.velocity], device=dev)
         wp.launch(K.final_kick_scalar, dim=n, inputs=[clock.dt, state_out.energy_rate],
                   outputs=[state_out.internal_energy], device=dev)
         if cfg.density == "continuity":
             wp.launch(K.final_kick_scalar, dim=n, inputs=[clock.dt, state_out.density_rate],
                       outputs=[state_out.density], device=dev)
+        if cfg.strength:
+            wp.launch(K.final_kick_tensor, dim=n, inputs=[clock.dt, state_out.stress_rate],
+                      outputs=[state_out.deviatoric_stress], device=dev)
+            self.apply_plasticity(state_out.internal_energy, state_out.deviatoric_stress, state_out.plastic_strain,
+                                  accumulate=True)
         self.choose_dt(clock)
 
     def update_derived(self, state: State) -> None:

@@ -1,0 +1,104 @@
+"""Strength: hypoelastic Jaumann stress rate, von Mises plasticity, Monaghan artificial stress.
+
+Deviatoric stress rate (Libersky & Petschek 1991; Benz & Asphaug 1994, eq. 2.5), objective
+through the Jaumann rate:
+    dS/dt = 2 G (eps_dot - tr(eps_dot)/3 I) + S Omega^T + Omega S,
+with L = grad v (L_ab = dv_a/dx_b), eps_dot = (L + L^T)/2 and the spin Omega = (L - L^T)/2
+(Omega_ab = (dv_a/dx_b - dv_b/dx_a)/2, so for a rigid rotation at rate w about z,
+Omega_xy = -w). In 2D this is plane strain: eps_dot_zz = 0 but S_zz evolves.
+
+von Mises plasticity by radial return (Wilkins 1964; Simo & Hughes 1998, Box 3.2): with
+J2 = S:S/2 and sigma_vm = sqrt(3 J2), a trial state beyond the yield stress
+Y = (Y0 + H eps_p) (1 - e/e_melt) is scaled back onto the surface, S <- S Y/sigma_vm, and the
+equivalent plastic strain grows by (sigma_vm - Y)/(3G + H). The thermal softening factor
+(Benz & Asphaug 1994) applies when melt_energy > 0. The work of S on the strain rate enters the
+internal energy through the momentum/energy pair term, so plastic work heats the material.
+
+Artificial stress (Monaghan 2000, J. Comput. Phys. 159, 290; Gray, Monaghan & Swift 2001,
+eqs. 26-29): in the principal frame of sigma, R'_aa = -epsilon sigma'_aa / rho^2 where
+sigma'_aa > 0 (tension), 0 otherwise; rotated back, R_i enters the momentum pair term as
+f_ij^n (R_i + R_j), f_ij = W(r_ij)/W(dp_ij), dp the reference (initial) particle spacing.
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .types import module_name, real_types
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, vec3, mat33, MaterialParams = T.Real, T.vec3, T.mat33, T.MaterialParams
+    M = module_name("strength", precision)
+
+    @wp.func(module=M)
+    def jaumann_rate(L: mat33, S: mat33, G: Real) -> mat33:
+        """2G dev(eps_dot) + S Omega^T + Omega S  (Pa/s)."""
+        eps = Real(0.5) * (L + wp.transpose(L))
+        omega = Real(0.5) * (L - wp.transpose(L))
+        third = wp.trace(eps) / Real(3.0)
+        dev = eps - third * wp.identity(n=3, dtype=Real)
+        return Real(2.0) * G * dev + S @ wp.transpose(omega) + omega @ S
+
+    @wp.kernel(module=M)
+    def stress_rate(velocity_gradient: wp.array(dtype=mat33), deviatoric_stress: wp.array(dtype=mat33),
+                    material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams),
+                    # outputs
+                    rate: wp.array(dtype=mat33)):
+        """dS/dt of every particle (zero for materials without shear modulus)."""
+        i = wp.tid()
+        G = materials[material_id[i]].shear_modulus
+        if G > Real(0.0):
+            rate[i] = jaumann_rate(velocity_gradient[i], deviatoric_stress[i], G)
+        else:
+            rate[i] = mat33()
+
+    @wp.func(module=M)
+    def yield_stress(m: MaterialParams, plastic_strain: Real, e: Real) -> Real:
+        y = m.yield_stress + m.hardening_modulus * plastic_strain
+        if m.melt_energy > Real(0.0):
+            y = y * wp.max(Real(1.0) - e / m.melt_energy, Real(0.0))
+        return y
+
+    @wp.kernel(module=M)
+    def radial_return(material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams),
+                      internal_energy: wp.array(dtype=Real), accumulate: int,
+                      # in-out
+                      deviatoric_stress: wp.array(dtype=mat33), plastic_strain: wp.array(dtype=Real)):
+        """Scale S back onto the von Mises surface; with ``accumulate`` add the plastic strain."""
+        i = wp.tid()
+        m = materials[material_id[i]]
+        if m.yield_stress <= Real(0.0) or m.shear_modulus <= Real(0.0):
+            if m.melt_energy > Real(0.0) and m.shear_modulus > Real(0.0) and internal_energy[i] >= m.melt_energy:
+                deviatoric_stress[i] = mat33()
+            return
+        S = deviatoric_stress[i]
+        vm = wp.sqrt(Real(1.5) * wp.ddot(S, S))
+        ep = plastic_strain[i]
+        y = yield_stress(m, ep, internal_energy[i])
+        if vm > y:
+            if vm > Real(0.0):
+                deviatoric_stress[i] = S * (y / vm)
+            if accumulate != 0:
+                plastic_strain[i] = ep + (vm - y) / (Real(3.0) * m.shear_modulus + m.hardening_modulus)
+
+    @wp.kernel(module=M)
+    def artificial_stress(stress: wp.array(dtype=mat33), rho: wp.array(dtype=Real), epsilon: Real,
+                          material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams),
+                          # outputs
+                          correction: wp.array(dtype=mat33)):
+        """R_i = Q diag(-epsilon max(sigma'_a, 0)/rho^2) Q^T  (m^5/(kg s^2)); solids only."""
+        i = wp.tid()
+        if materials[material_id[i]].shear_modulus <= Real(0.0):
+            correction[i] = mat33()
+            return
+        Q, d = wp.eig3(stress[i])  # stress = Q diag(d) Q^T, eigenvectors in the columns of Q
+        s = -epsilon / (rho[i] * rho[i])
+        r = vec3(s * wp.max(d[0], Real(0.0)), s * wp.max(d[1], Real(0.0)), s * wp.max(d[2], Real(0.0)))
+        correction[i] = Q @ wp.diag(r) @ wp.transpose(Q)
+
+    return SimpleNamespace(stress_rate=stress_rate, radial_return=radial_return,
+                           artificial_stress=artificial_stress, jaumann_rate=jaumann_rate)
