@@ -10,8 +10,8 @@ wp.config.enable_backward = False
 wp.config.log_level = wp.LOG_ERROR
 
 #: Every file of device code; each has ``build(precision)``.
-KERNEL_FILES = ("sph_kernel", "density", "eos", "strength", "momentum_energy", "integrate", "boundary",
-                "diagnostics")
+KERNEL_FILES = ("sph_kernel", "density", "eos", "strength", "damage", "momentum_energy", "integrate", "boundary",
+                "diagnostics", "fragments")
 
 
 def modules(precision: str) -> list:

@@ -250,6 +250,8 @@ def initial_velocity(spec: Any, positions: np.ndarray) -> np.ndarray:
     x = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if spec is None:
         return np.zeros_like(x)
+    if hasattr(spec, "evaluate"):  # a validated scenario model (sphwarp/scenario.py)
+        return np.asarray(spec.evaluate(x), dtype=np.float64)
     if not isinstance(spec, Mapping) and not hasattr(spec, "type"):
         return np.broadcast_to(_vec3(spec), x.shape).copy()
     kind = _get_type(spec)

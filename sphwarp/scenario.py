@@ -114,6 +114,7 @@ class SimulationConfig(_Model):
     seed: int = F(0, "-", "random seed (flaw seeding)", ge=0)
     max_steps: int | None = F(None, "steps", "stop after this many steps (default: no limit)", ge=1)
     dt_initial: float | None = F(None, "s", "first time step (default: from the CFL condition)", gt=0)
+    dt_max: float | None = F(None, "s", "largest time step (default: no limit besides CFL and damage)", gt=0)
     name: str = F("scenario", "-", "run name (default: the file stem)")
     checkpoint_interval: float | None = F(None, "s", "simulated time between checkpoints (default: only at the "
                                           "end and on interrupt)", gt=0)
@@ -308,8 +309,63 @@ class RadialVelocity(_Model):
         return self.rate * (np.asarray(x) - self.center)
 
 
-Velocity = Annotated[Union[ConstantVelocity, LinearVelocity, RadialVelocity], Field(discriminator="type")]
-VELOCITIES = {"constant": ConstantVelocity, "linear": LinearVelocity, "radial": RadialVelocity}
+#: Names an expression velocity may use: coordinates x, y, z (m), the constants below, and
+#: NumPy's elementwise functions.
+_EXPRESSION_NAMES = {name: getattr(np, name) for name in (
+    "sin", "cos", "tan", "sinh", "cosh", "tanh", "exp", "log", "sqrt", "abs", "arctan2", "minimum", "maximum",
+    "where", "pi", "arcsin", "arccos", "arctan", "hypot", "sign", "clip")}
+
+
+def _compile_expression(text: str, constants: dict[str, float]) -> Any:
+    """Compile a component expression; raises ValueError with the reason."""
+    import ast
+
+    try:
+        tree = ast.parse(text, mode="eval")
+    except SyntaxError as err:
+        raise ValueError(f"invalid expression {text!r}: {err.msg}") from None
+    allowed = set(_EXPRESSION_NAMES) | set(constants) | {"x", "y", "z"}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id not in allowed:
+            raise ValueError(f"unknown name {node.id!r} in {text!r}; allowed: x, y, z, "
+                             + ", ".join(sorted(set(constants) | set(_EXPRESSION_NAMES))))
+        if isinstance(node, (ast.Attribute, ast.Lambda, ast.Subscript, ast.Starred)) or (
+                isinstance(node, ast.Call) and not isinstance(node.func, ast.Name)):
+            raise ValueError(f"unsupported construct in {text!r}")
+    return compile(tree, "<velocity expression>", "eval")
+
+
+class ExpressionVelocity(_Model):
+    """v = (vx(x, y, z), vy(...), vz(...)) from arithmetic expressions (NumPy functions allowed)."""
+    type: Literal["expression"] = F(unit="-", text="velocity kind")
+    vx: str = F("0", "m/s", "expression: x component, in x, y, z (m) and `constants`")
+    vy: str = F("0", "m/s", "expression: y component")
+    vz: str = F("0", "m/s", "expression: z component")
+    constants: dict[str, float] = F(default_factory=dict, unit="-", text="expression: named constants")
+
+    @model_validator(mode="after")
+    def _check(self) -> ExpressionVelocity:
+        for key in ("vx", "vy", "vz"):
+            try:
+                _compile_expression(getattr(self, key), self.constants)
+            except ValueError as err:
+                _fail((key, str(err)))
+        return self
+
+    def evaluate(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        names = {**_EXPRESSION_NAMES, **self.constants, "x": x[:, 0], "y": x[:, 1], "z": x[:, 2]}
+        out = np.zeros_like(x)
+        for k, key in enumerate(("vx", "vy", "vz")):
+            value = eval(_compile_expression(getattr(self, key), self.constants), {"__builtins__": {}}, names)
+            out[:, k] = np.broadcast_to(np.asarray(value, dtype=float), (len(x),))
+        return out
+
+
+Velocity = Annotated[Union[ConstantVelocity, LinearVelocity, RadialVelocity, ExpressionVelocity],
+                     Field(discriminator="type")]
+VELOCITIES = {"constant": ConstantVelocity, "linear": LinearVelocity, "radial": RadialVelocity,
+              "expression": ExpressionVelocity}
 
 
 # ----------------------------------------------------------------------------------- bodies
@@ -368,6 +424,7 @@ class VelocityBoundary(_Model):
     body: str = F(unit="-", text="velocity: name of the body whose particles are driven")
     region: Region | None = F(None, "m", "velocity: box {min, max} selecting particles at t = 0 (default: all)")
     velocity: PadVec3 = F(ZERO3, "m/s", "velocity: the prescribed velocity")
+    keep_initial: bool = F(False, "-", "velocity: prescribe each particle's initial velocity instead of `velocity`")
     components: list[Literal["x", "y", "z"]] = F(["x", "y", "z"], "-", "velocity: components prescribed",
                                                   min_length=1)
 

@@ -12,6 +12,10 @@ from __future__ import annotations
 
 import math
 import os
+import signal
+import threading
+import time as _time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -27,11 +31,65 @@ from sphwarp.stepper import Stepper, StepperConfig
 
 #: Fields written to every snapshot (name -> attribute of State or Model).
 SNAPSHOT_FIELDS = ["density", "pressure", "velocity", "internal_energy", "sound_speed", "smoothing_length",
-                   "mass", "material_id", "body_id", "deviatoric_stress", "damage", "plastic_strain"]
+                   "mass", "material_id", "body_id", "deviatoric_stress", "damage", "plastic_strain", "active_flaws"]
 
 
 class SimulationError(RuntimeError):
-    """A run that cannot go on (unstable, NaN); the message says why and where."""
+    """A run that cannot go on (unstable, NaN); the message says why and where.
+
+    ``diagnosis`` is the watchdog's :class:`~sphwarp.watchdog.Diagnosis` when it stopped the run."""
+
+    def __init__(self, message: str, diagnosis=None):
+        super().__init__(message)
+        self.diagnosis = diagnosis
+
+
+class OverlapWarning(UserWarning):
+    """Bodies overlap at the start (particles of two bodies closer than half a lattice spacing)."""
+
+
+class RunInterrupted(Exception):
+    """SIGINT or SIGTERM stopped a run at a chunk boundary, after a final checkpoint.
+
+    Attributes: ``signal`` (name), ``time`` (s), ``step``, ``checkpoint`` (path or None when
+    nothing was written) and ``run_dir``."""
+
+    def __init__(self, signal_name: str, time: float, step: int, checkpoint: Path | None, run_dir: Path | None):
+        self.signal, self.time, self.step, self.checkpoint, self.run_dir = signal_name, time, step, checkpoint, run_dir
+        where = f"at t = {time:.6g} s, step {step}"
+        if checkpoint is not None:
+            msg = f"interrupted ({signal_name}) {where}; resume with: python -m sphwarp resume {run_dir}"
+        else:
+            msg = f"interrupted ({signal_name}) {where}; no checkpoint was written"
+        super().__init__(msg)
+
+
+class Interrupt:
+    """SIGINT and SIGTERM as a flag that the run loop polls at chunk boundaries (a second signal
+    stops at once with KeyboardInterrupt). Use as a context manager; installs handlers only in
+    the main thread, and restores the previous ones on exit."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signal: str | None = None
+        self._previous: dict = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.signal is not None:
+            raise KeyboardInterrupt
+        self.signal = signal.Signals(signum).name
+
+    def __enter__(self) -> "Interrupt":
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
 
 
 def default_device() -> str:
@@ -62,7 +120,9 @@ class Simulation:
             h_factor=sph.h_factor, av_alpha=sph.alpha, av_beta=sph.beta, cfl=sim.cfl, grid_cells=sph.grid_cells,
             strength=solid, gradient_correction=sph.gradient_correction,
             artificial_stress=sph.artificial_stress if solid else 0.0,
-            artificial_stress_exponent=sph.artificial_stress_exponent)
+            artificial_stress_exponent=sph.artificial_stress_exponent,
+            damage=bool(self.flaws.thresholds.size > 0),
+            dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
         self.clock = Clock(self.precision, self.device)
         self._states = (self.state, State(self.n_particles, self.precision, self.device))
@@ -71,6 +131,7 @@ class Simulation:
         if sim.dt_initial is not None:
             self.clock.set(dt=sim.dt_initial, dt_cfl=sim.dt_initial)
         self._check_first_step()
+        self._init_reliability()
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -106,6 +167,7 @@ class Simulation:
             cols["dx"].append(np.full(n, body.dx))
         data = {k: np.concatenate(v) for k, v in cols.items()}
         mask, prescribed, planes = self._boundaries(data)
+        flaw_set = self._seed_flaws(data)
         dev, prec = self.device, self.precision
         T = self.stepper_types = __import__("sphwarp.kernels.types", fromlist=["real_types"]).real_types(prec)
         fdt = T.np_dtype
@@ -119,6 +181,8 @@ class Simulation:
             constraint_mask=wp.array(mask.astype(fdt), dtype=T.vec3, device=dev),
             constraint_velocity=wp.array(prescribed.astype(fdt), dtype=T.vec3, device=dev),
             planes=wp.array(planes, dtype=boundary_kernels.build(prec).Plane, device=dev),
+            flaw_offsets=wp.array(flaw_set.offsets.astype(np.int32), dtype=wp.int32, device=dev),
+            flaw_thresholds=wp.array(np.append(flaw_set.thresholds, np.inf).astype(fdt), dtype=T.Real, device=dev),
             material_names=names, body_names=[b.name for b in sc.bodies], dimension=self.dimension, precision=prec)
         state = State(len(data["m"]), prec, dev)
         state.position.assign(data["x"].astype(fdt))
@@ -128,6 +192,29 @@ class Simulation:
         state.smoothing_length.assign(data["h"].astype(fdt))
         self.state = state
         self._h_max0 = float(data["h"].max())
+
+    def _seed_flaws(self, data: dict):
+        """Weibull flaws (sphwarp/flaws.py) for the bodies of brittle materials (weibull_k > 0),
+        reproducible from simulation.seed."""
+        from sphwarp import flaws
+
+        rng = np.random.default_rng(self.scenario.simulation.seed)
+        parts = []
+        materials = self.scenario.materials_resolved()
+        for b, body in enumerate(self.scenario.bodies):
+            n = int(np.count_nonzero(data["body"] == b))
+            mat = materials[body.material]
+            if mat.weibull_k > 0.0:
+                vol = flaws.flaw_volume(n, body.dx, self.dimension,
+                                        geometry.particle_volume(body.dx, self.dimension, body.lattice))
+                parts.append(flaws.seed_body(n, vol, mat.weibull_k, mat.weibull_m, rng))
+            else:
+                parts.append(flaws.Flaws(np.zeros(n + 1, dtype=np.int64), np.zeros(0)))
+        result = flaws.concatenate(parts)
+        if result.thresholds.size >= 2**31 - 1:
+            raise SimulationError(f"{result.thresholds.size} flaws exceed the int32 index range of the flaw table")
+        self.flaws = result
+        return result
 
     def _boundaries(self, data: dict) -> tuple[np.ndarray, np.ndarray, list]:
         """Per-particle velocity constraints and the mirror planes of the scenario's boundaries."""
@@ -151,7 +238,7 @@ class Simulation:
                 for c in b.components:
                     a = "xyz".index(c)
                     mask[sel, a] = 1.0
-                    prescribed[sel, a] = b.velocity[a]
+                    prescribed[sel, a] = data["v"][sel, a] if b.keep_initial else b.velocity[a]
             else:
                 p = Plane()
                 p.normal = b.normal
@@ -216,15 +303,23 @@ class Simulation:
             if on_chunk is not None:
                 on_chunk(self.clock.read())
 
-    def _watchdog(self, c: dict) -> None:
-        dt = c["dt_cfl"]
-        if not math.isfinite(dt) or not math.isfinite(c["time"]):
-            raise SimulationError(f"the time step became {dt!r} at t = {c['time']:.6g} s, step {c['step']}: "
-                                  "a field went NaN or Inf (try a smaller simulation.cfl)")
-        if dt <= 0.0 or (c["time"] > 0 and dt < 1e-9 * c["time"] and dt < 1e-12):
-            raise SimulationError(f"the time step collapsed to {dt:.3g} s at t = {c['time']:.6g} s, step "
-                                  f"{c['step']}: particles are interpenetrating or a field blew up "
-                                  "(try a smaller simulation.cfl or more artificial viscosity)")
+    def _watchdog(self, c: dict, force: bool = False) -> None:
+        """Stop with a diagnosis (SimulationError) when the run went bad: NaN/Inf in a field, the
+        time step below its floor, particles out of the domain, neighbour counts exploding (see
+        sphwarp/watchdog.py). Field checks run every ``simulation.watchdog_interval`` steps, or
+        now when ``force``; the clock is checked every time."""
+        problem = self.watchdog.check(c, force=force)
+        if problem is not None:
+            raise SimulationError(problem.message, diagnosis=problem)
+
+    def _init_reliability(self) -> None:
+        """The watchdog's baseline (initial state) and the overlap warning; no run state yet."""
+        from sphwarp.watchdog import Watchdog, body_overlaps
+
+        self.watchdog = Watchdog(self)
+        self._run_state: dict | None = None
+        for message in body_overlaps(self):
+            warnings.warn(message, OverlapWarning, stacklevel=3)
 
     # -- reading --------------------------------------------------------------------------------
     def field(self, name: str) -> np.ndarray:
@@ -262,55 +357,138 @@ class Simulation:
 
     # -- running --------------------------------------------------------------------------------
     def run(self, out_dir: str | os.PathLike | None = None, progress: bool | None = None,
-            overwrite: bool = False, observers: Sequence["Observer"] = ()) -> Path | None:
+            overwrite: bool = False, observers: Sequence["Observer"] = (), *, resume: bool = False,
+            interrupt: "Interrupt | bool" = False) -> Path | None:
         """Run to ``simulation.t_end``. With ``out_dir``, write the output folder (see
-        sphwarp/output/folder.py); returns its path. ``observers`` (e.g. the rerun viewer) are
-        called at the start, after every chunk of steps, at every output time and at the end."""
+        sphwarp/output/folder.py), checkpoints included; returns its path. ``observers`` (e.g.
+        the rerun viewer) are called at the start, after every chunk of steps, at every output
+        time and at the end.
+
+        ``resume=True`` continues, in its folder ``out_dir``, the run of a Simulation loaded with
+        :meth:`from_checkpoint`: snapshots and diagnostics go on from the checkpoint without gaps
+        or duplicates, and on the same device the result is bit-identical to an uninterrupted run.
+
+        ``interrupt=True`` turns SIGINT/SIGTERM into a clean stop for the duration of the run
+        (an :class:`Interrupt` installed by the caller works too): at the next chunk boundary a
+        checkpoint is written, every file is closed and :class:`RunInterrupted` is raised.
+        A watchdog stop raises :class:`SimulationError` and leaves the last good checkpoint and
+        snapshots as they were."""
+        if interrupt is True:
+            with Interrupt() as flag:
+                return self.run(out_dir, progress, overwrite, observers, resume=resume, interrupt=flag)
+        flag = interrupt or None
+        from sphwarp.checkpoint import CHECKPOINT_NAME
         from sphwarp.output.folder import OutputFolder
         from sphwarp.progress import Progress
 
-        sim = self.scenario.simulation
-        folder = OutputFolder.create(out_dir, self.scenario, overwrite=overwrite) if out_dir is not None else None
-        bar = Progress(sim.t_end, enabled=progress)
+        cfg = self.scenario.simulation
+        times = self.output_times()
+        if resume:
+            if self._run_state is None or out_dir is None:
+                raise ValueError("resume=True needs a Simulation from Simulation.from_checkpoint and its run folder")
+            rs = self._run_state
+            if rs.get("complete"):
+                return Path(out_dir)
+        else:
+            rs = self._fresh_run_state()
+        if flag is not None and flag.signal is not None:
+            raise RunInterrupted(flag.signal, self.time, self.step_count, None, None)
+        if resume:
+            folder = OutputFolder.open_resume(out_dir, snapshots=rs["snapshots"], diagnostics_rows=rs["diagnostics_rows"])
+        else:
+            folder = OutputFolder.create(out_dir, self.scenario, overwrite=overwrite) if out_dir is not None else None
+        self._run_state = rs
+        bar = Progress(cfg.t_end, enabled=progress)
         observers = list(observers)
-        k = sim.diagnostics_interval
-        last_diag_step = self.step_count
+        k = cfg.diagnostics_interval
+        last_wall = _time.monotonic()
 
         def diagnose() -> dict:
-            nonlocal last_diag_step
             d = self.diagnostics()
-            last_diag_step = d["step"]
+            if not all(math.isfinite(v) for v in d.values()):
+                self._watchdog(self.clock.read(), force=True)  # name the field before writing a NaN row
+            rs["last_diag_step"] = d["step"]
             if folder is not None:
                 folder.write_diagnostics(d)
+                rs["diagnostics_rows"] += 1
             return d
 
         def output() -> None:
+            self._watchdog(self.clock.read(), force=True)  # never a snapshot of a bad state
             if folder is not None:
                 folder.write_snapshot(self.time, self.field("position"), self.fields())
+                rs["snapshots"] += 1
             for o in observers:
                 o.on_output(self)
 
+        def checkpoint() -> Path | None:
+            nonlocal last_wall
+            if folder is None:
+                return None
+            c = self.clock.read()
+            self._watchdog(c, force=True)  # never a checkpoint of a bad state
+            folder.sync()  # snapshots and diagnostics on disk before the checkpoint that counts them
+            if cfg.checkpoint_interval is not None:
+                rs["next_checkpoint_time"] = (math.floor(c["time"] / cfg.checkpoint_interval) + 1) * cfg.checkpoint_interval
+            rs["last_checkpoint"] = {"time": c["time"], "step": c["step"]}
+            path = self.save_checkpoint(folder.path / CHECKPOINT_NAME)
+            last_wall = _time.monotonic()
+            return path
+
+        def stop_if_asked(c: dict) -> None:
+            if flag is not None and flag.signal is not None:
+                path = checkpoint()
+                raise RunInterrupted(flag.signal, c["time"], c["step"], path, folder.path if folder else None)
+
         def on_chunk(c: dict) -> None:
-            d = diagnose() if c["step"] - last_diag_step >= k else None
+            self._watchdog(c)
+            d = diagnose() if c["step"] - rs["last_diag_step"] >= k else None
             bar.update(c, d)
             for o in observers:
                 o.on_chunk(self, c, d)
+            stop_if_asked(c)
+            nxt = rs.get("next_checkpoint_time")
+            if folder is not None and (_time.monotonic() - last_wall >= cfg.checkpoint_wall_interval
+                                       or nxt is not None and c["time"] >= nxt):
+                checkpoint()
 
         try:
-            for o in observers:
-                o.on_start(self)
-            d0 = diagnose()
-            bar.update(self.clock.read(), d0)
-            output()
-            for t_out in self.output_times():
-                if t_out <= self.time:
-                    continue
-                self.advance_to(t_out, chunk=k, on_chunk=on_chunk, max_steps=sim.max_steps)
-                if self.step_count != last_diag_step:
-                    diagnose()
-                output()
-                if sim.max_steps is not None and self.step_count >= sim.max_steps:
-                    break
+            try:
+                for o in observers:
+                    o.on_start(self)
+                if not resume:
+                    d0 = diagnose()
+                    bar.update(self.clock.read(), d0)
+                    output()
+                    rs["next_output"] = next((i for i, t in enumerate(times) if t > self.time), len(times))
+                else:
+                    bar.update(self.clock.read(), None)
+                while rs["next_output"] < len(times):
+                    stop_if_asked(self.clock.read())
+                    i = rs["next_output"]
+                    if self.time < times[i]:
+                        self.advance_to(times[i], chunk=k, on_chunk=on_chunk, max_steps=cfg.max_steps)
+                    if self.step_count != rs["last_diag_step"]:
+                        diagnose()
+                    output()
+                    rs["next_output"] = i + 1
+                    if cfg.max_steps is not None and self.step_count >= cfg.max_steps:
+                        rs["next_output"] = len(times)
+                rs["complete"] = True
+                checkpoint()
+            except SimulationError as err:
+                if folder is None:
+                    raise
+                last = rs.get("last_checkpoint")
+                kept = (f"the last good checkpoint (t = {last['time']:.6g} s, step {last['step']}) and "
+                        if last else "no checkpoint had been written yet; ")
+                raise SimulationError(f"{err}\nIn {folder.path}, {kept}{rs['snapshots']} snapshots and "
+                                      f"{rs['diagnostics_rows']} diagnostics rows are kept as they were.",
+                                      diagnosis=err.diagnosis) from None
+        except BaseException:
+            if folder is not None:
+                folder.close(quiet=True)  # the error in flight is the one to report
+            raise
         finally:
             bar.close()
             for o in observers:
@@ -318,6 +496,46 @@ class Simulation:
             if folder is not None:
                 folder.close()
         return folder.path if folder is not None else None
+
+    def _fresh_run_state(self) -> dict:
+        """The run loop's bookkeeping at the start of a run (stored in every checkpoint)."""
+        cfg = self.scenario.simulation
+        t = self.time
+        return {"next_output": 0, "snapshots": 0, "diagnostics_rows": 0, "last_diag_step": self.step_count,
+                "next_checkpoint_time": ((math.floor(t / cfg.checkpoint_interval) + 1) * cfg.checkpoint_interval
+                                         if cfg.checkpoint_interval is not None else None),
+                "last_checkpoint": None, "complete": False}
+
+    # -- checkpoints ----------------------------------------------------------------------------
+    def save_checkpoint(self, path: str | os.PathLike) -> Path:
+        """Write everything needed to continue exactly (sphwarp/checkpoint.py) to ``path``,
+        atomically. Raises :class:`~sphwarp.checkpoint.CheckpointError`."""
+        from sphwarp.checkpoint import save_checkpoint
+
+        rs = dict(self._run_state if self._run_state is not None else self._fresh_run_state())
+        rs["watchdog"] = self.watchdog.baseline
+        return save_checkpoint(self, path, rs)
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, device: str | None = None) -> "Simulation":
+        """The Simulation stored in a checkpoint, ready to go on (``run(out_dir, resume=True)``
+        continues its run; ``advance_to`` and ``step`` work too)."""
+        from sphwarp.checkpoint import load_simulation
+
+        return load_simulation(path, device=device)
+
+    def load_checkpoint(self, path: str | os.PathLike) -> None:
+        """Overwrite this simulation's state, clock and run bookkeeping from a checkpoint of the
+        same scenario. Raises :class:`~sphwarp.checkpoint.CheckpointError`."""
+        from sphwarp.checkpoint import CheckpointError, read_checkpoint, restore
+
+        data = read_checkpoint(path)
+        if data["scenario"] != self.scenario.to_toml():
+            raise CheckpointError(f"{path} holds another scenario than this simulation's "
+                                  "(use Simulation.from_checkpoint)")
+        self._run_state = restore(self, data, source=str(path))
+        if self._run_state.get("watchdog"):
+            self.watchdog.baseline = dict(self._run_state["watchdog"])
 
     def output_times(self) -> list[float]:
         """Output times from the start: every ``output_interval``, and ``t_end`` itself."""

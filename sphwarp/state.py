@@ -27,6 +27,8 @@ class Model:
         constraint_mask: (N,) vec3, 1 where a velocity component is prescribed, else 0.
         constraint_velocity: (N,) vec3, the prescribed velocity in m/s (where masked).
         planes: (n_planes,) boundary.Plane structs: rigid walls and symmetry planes.
+        flaw_offsets: (N + 1,) int32; particle i's flaws are flaw_thresholds[offsets[i]:offsets[i+1]].
+        flaw_thresholds: (N_f,) Real activation strains (-), ascending per particle (sphwarp/flaws.py).
         material_names: names in material-id order.
         body_names: names in body-id order.
         dimension: 1, 2 or 3.
@@ -41,6 +43,8 @@ class Model:
     constraint_mask: wp.array
     constraint_velocity: wp.array
     planes: wp.array
+    flaw_offsets: wp.array
+    flaw_thresholds: wp.array
     material_names: list[str]
     body_names: list[str]
     dimension: int
@@ -64,6 +68,7 @@ STATE_FIELDS: dict[str, tuple[str, str, str]] = {
     "smoothing_length": ("scalar", "m", "smoothing length h (support radius 2h)"),
     "deviatoric_stress": ("tensor", "Pa", "deviatoric Cauchy stress S (traceless, symmetric)"),
     "damage": ("scalar", "-", "tensile damage D in [0, 1]"),
+    "active_flaws": ("scalar", "-", "number of activated flaws n_act (never decreases)"),
     "plastic_strain": ("scalar", "-", "accumulated equivalent plastic strain"),
     "pressure": ("scalar", "Pa", "pressure p from the EOS"),
     "sound_speed": ("scalar", "m/s", "bulk sound speed c from the EOS"),

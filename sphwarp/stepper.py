@@ -7,9 +7,9 @@ Model switches (density by summation or continuity, adaptive h, strength, artifi
 gradient correction) are chosen here, when the stepper is built, never inside kernels.
 
 Order of one step: kick-drift (v, x, e, rho, S; prescribed velocities applied) -> neighbour grid
--> density -> EOS -> velocity gradient -> stress rate -> effective stress (-p I + S, damage)
--> artificial stress -> momentum and energy (+ CFL signal) -> final kick -> plasticity
-(radial return, plastic strain) -> next dt.
+-> density -> EOS -> velocity gradient -> stress rate -> damage rate (flaw activation) ->
+effective stress (-p I + S, damage) -> artificial stress -> momentum and energy (+ CFL signal)
+-> final kick -> plasticity (radial return, plastic strain) -> damage growth -> next dt.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import dataclasses
 
 import warp as wp
 
+from sphwarp.kernels import damage as damage_kernels
 from sphwarp.kernels import density as density_kernels
 from sphwarp.kernels import eos as eos_kernels
 from sphwarp.kernels import integrate as integrate_kernels
@@ -47,6 +48,7 @@ class StepperConfig:
     gradient_correction: bool = False  # Randles-Libersky corrected velocity gradient
     artificial_stress: float = 0.0  # Monaghan epsilon (0: off)
     artificial_stress_exponent: float = 4.0  # n in f_ij^n
+    damage: bool = False  # Grady-Kipp damage (some particle has flaws)
 
 
 class Stepper:
@@ -64,6 +66,7 @@ class Stepper:
         self.k_momentum = momentum_kernels.build(precision)
         self.k_integrate = integrate_kernels.build(precision)
         self.k_strength = strength_kernels.build(precision)
+        self.k_damage = damage_kernels.build(precision)
         p = T.SPHParams()
         p.dimension = config.dimension
         p.kernel_type = KERNEL_TYPES[config.kernel]
@@ -136,10 +139,24 @@ class Stepper:
         wp.launch(self.k_momentum.effective_stress, dim=self.n, inputs=[pressure, deviatoric_stress, damage],
                   outputs=[self.stress], device=self.device)
 
-    def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
-        m = self.model
+    def reset_dt_signal(self, clock: Clock) -> None:
         wp.launch(self.k_integrate.reset_min, dim=1, inputs=[self.T.Real(self.big)], outputs=[clock.dt_signal],
                   device=self.device)
+
+    def eval_damage_rate(self, pressure, deviatoric_stress, clock: Clock, out: State) -> None:
+        m = self.model
+        wp.launch(self.k_damage.damage_rate, dim=self.n,
+                  inputs=[pressure, deviatoric_stress, out.damage, out.smoothing_length, m.flaw_offsets,
+                          m.flaw_thresholds, m.material_id, m.materials],
+                  outputs=[out.active_flaws, out.damage_rate, clock.dt_signal], device=self.device)
+
+    def update_damage(self, clock: Clock, state: State) -> None:
+        wp.launch(self.k_damage.update_damage, dim=self.n,
+                  inputs=[clock.dt, state.damage_rate, state.active_flaws, self.model.flaw_offsets],
+                  outputs=[state.damage], device=self.device)
+
+    def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
+        m = self.model
         wp.launch(self.k_momentum.momentum_energy, dim=self.n,
                   inputs=[self.grid.id, x, v, m.mass, rho, h, self.h_max, sound_speed, self.stress,
                           m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
@@ -157,6 +174,7 @@ class Stepper:
         """All rates at positions ``x`` and (predicted) fields; writes rates and derived fields of
         ``out``. With summation density, ``out.density`` is computed here and ``rho`` ignored."""
         cfg = self.config
+        self.reset_dt_signal(clock)
         self.build_neighbor_grid(x)
         if cfg.density == "summation":
             self.eval_summation_density(x, out.smoothing_length, out.density)
@@ -168,6 +186,8 @@ class Stepper:
         self.eval_velocity_gradient(x, v, rho, h, out)
         if cfg.strength:
             self.eval_stress_rate(out.velocity_gradient, deviatoric_stress, out)
+        if cfg.damage:
+            self.eval_damage_rate(out.pressure, deviatoric_stress, clock, out)
         self.eval_effective_stress(out.pressure, deviatoric_stress, damage)
         if cfg.artificial_stress > 0.0:
             self.eval_artificial_stress(rho)
@@ -204,8 +224,9 @@ class Stepper:
             S_pred = self.S_pred
         else:
             wp.copy(state_out.deviatoric_stress, state_in.deviatoric_stress)
-        # Fields no model evolves yet are carried over unchanged.
+        # Damage is advanced once per step after the rates (kernels/damage.py); D_n is used meanwhile.
         wp.copy(state_out.damage, state_in.damage)
+        wp.copy(state_out.active_flaws, state_in.active_flaws)
         wp.copy(state_out.plastic_strain, state_in.plastic_strain)
         wp.launch(K.advance_time, dim=1, inputs=[clock.dt, clock.t_stop], outputs=[clock.time, clock.step],
                   device=dev)
@@ -224,6 +245,8 @@ class Stepper:
                       outputs=[state_out.deviatoric_stress], device=dev)
             self.apply_plasticity(state_out.internal_energy, state_out.deviatoric_stress, state_out.plastic_strain,
                                   accumulate=True)
+        if cfg.damage:
+            self.update_damage(clock, state_out)
         self.choose_dt(clock)
 
     def update_derived(self, state: State) -> None:

@@ -1,0 +1,101 @@
+"""Grady-Kipp tensile fragmentation with Weibull flaws (Benz & Asphaug 1994, Icarus 107, 98,
+sec. 3; 1995, Comput. Phys. Commun. 87, 253; Grady & Kipp 1980).
+
+Each particle carries its flaws' activation strains (sphwarp/flaws.py, ascending). Per step:
+- local tensile strain eps = sigma_t / ((1 - D) E), sigma_t the largest principal value of the
+  undamaged stress -p I + S (no activation when sigma_t <= 0);
+- n_now = number of flaws with threshold <= eps; n_act = max over time of n_now (flaws, once
+  active, stay active);
+- growth while in tension: d(D^(1/3))/dt = n_now c_g / R_s, c_g = 0.4 c_l the crack speed and
+  R_s = h the particle's flaw size;
+- D <= n_act / n_tot (a particle with few active flaws cannot be fully damaged), D never
+  decreases, D <= 1.
+D^(1/3) is integrated with a forward step from the rate of the last evaluation: with a
+constant rate this is exact, D(t) = (n c_g t / h)^3. The time step is limited so that D^(1/3)
+grows by at most DAMAGE_STEP per step.
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .types import module_name, real_types
+
+#: Largest change of D^(1/3) in one step.
+DAMAGE_STEP = 0.25
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, mat33, MaterialParams = T.Real, T.mat33, T.MaterialParams
+    M = module_name("damage", precision)
+    third = 1.0 / 3.0  # folded in Python (see sph_kernel.build)
+
+    @wp.func(module=M)
+    def count_below(thresholds: wp.array(dtype=Real), start: int, end: int, eps: Real) -> int:
+        """Number of thresholds[start:end] (ascending) <= eps, by bisection."""
+        lo = start
+        hi = end
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if thresholds[mid] <= eps:
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo - start
+
+    @wp.kernel(module=M)
+    def damage_rate(pressure: wp.array(dtype=Real), deviatoric_stress: wp.array(dtype=mat33),
+                    damage: wp.array(dtype=Real), h: wp.array(dtype=Real),
+                    flaw_offsets: wp.array(dtype=wp.int32), thresholds: wp.array(dtype=Real),
+                    material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams),
+                    # in-out
+                    active_flaws: wp.array(dtype=Real),
+                    # outputs
+                    rate: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
+        """d(D^(1/3))/dt (1/s), the active-flaw count, and the damage time-step limit."""
+        i = wp.tid()
+        start = flaw_offsets[i]
+        end = flaw_offsets[i + 1]
+        rate[i] = Real(0.0)
+        if end <= start:
+            return
+        m = materials[material_id[i]]
+        sigma = deviatoric_stress[i] - pressure[i] * wp.identity(n=3, dtype=Real)
+        Q, d = wp.eig3(sigma)
+        st = wp.max(d[0], wp.max(d[1], d[2]))
+        if st <= Real(0.0):
+            return
+        D = damage[i]
+        n_now = end - start
+        if D < Real(1.0):
+            n_now = count_below(thresholds, start, end, st / ((Real(1.0) - D) * m.youngs_modulus))
+        if n_now == 0:
+            return
+        n_act = wp.max(active_flaws[i], Real(n_now))
+        active_flaws[i] = n_act
+        if D >= n_act / Real(end - start):
+            return  # at its cap: no growth, no time-step limit
+        g = Real(n_now) * m.crack_speed / h[i]
+        rate[i] = g
+        wp.atomic_min(dt_signal, 0, Real(DAMAGE_STEP) / g)
+
+    @wp.kernel(module=M)
+    def update_damage(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=Real),
+                      active_flaws: wp.array(dtype=Real), flaw_offsets: wp.array(dtype=wp.int32),
+                      # in-out
+                      damage: wp.array(dtype=Real)):
+        """D^(1/3) += dt rate, capped at n_act/n_tot and 1, never decreasing."""
+        i = wp.tid()
+        n_tot = flaw_offsets[i + 1] - flaw_offsets[i]
+        g = rate[i]
+        if n_tot == 0 or g <= Real(0.0):
+            return
+        D = damage[i]
+        s = wp.pow(D, Real(third)) + Real(dt[0]) * g
+        cap = wp.min(active_flaws[i] / Real(n_tot), Real(1.0))
+        damage[i] = wp.max(D, wp.min(s * s * s, cap))
+
+    return SimpleNamespace(damage_rate=damage_rate, update_damage=update_damage, count_below=count_below)

@@ -1,0 +1,94 @@
+"""Weibull flaw seeding after Benz & Asphaug (1995), Comput. Phys. Commun. 87, 253, sec. 3.3.
+
+Flaws j = 1, 2, ... of a brittle body of volume V get activation strains
+    eps_j = (j / (k V))^(1/m)             (Weibull: n(eps) = k eps^m flaws per unit volume)
+and are given, one by one, to particles drawn at random, until every particle has at least
+one. That takes N_f ~ N ln N flaws for N particles. Each particle keeps *all* its flaws: the
+thresholds are stored in compressed-row form (``offsets`` of length N + 1 and ``thresholds``
+of length N_f, ascending within each particle), so nothing is truncated; memory is
+4 (or 8) bytes per flaw, about 4 ln N bytes per particle (56 MB for 10^6 particles in float32).
+
+Units: ``weibull_k`` is per m^3 in every dimension. A 2D (plane-strain) body is taken as a
+slab one lattice spacing thick (V = area x dx) and a 1D body as a rod of cross-section dx^2
+(V = length x dx^2) for the flaw count, so the same material parameters serve all dimensions.
+
+Seeding is vectorised (batches of random draws, ``np.unique`` for first occurrences) and
+reproducible from the scenario's seed: the same seed gives the same flaws on every device
+(the draws are made on the host with NumPy's PCG64).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Flaws:
+    """Flaw thresholds of all particles in compressed-row form.
+
+    Attributes:
+        offsets: (N + 1,) int64; particle i owns thresholds[offsets[i]:offsets[i + 1]].
+        thresholds: (N_f,) float64 activation strains (-), ascending within each particle.
+    """
+
+    offsets: np.ndarray
+    thresholds: np.ndarray
+
+    @property
+    def count(self) -> np.ndarray:
+        """Number of flaws per particle, n_tot."""
+        return np.diff(self.offsets)
+
+    @property
+    def lowest(self) -> np.ndarray:
+        """The lowest activation strain of each particle (inf where it has no flaw)."""
+        out = np.full(len(self.offsets) - 1, np.inf)
+        has = self.count > 0
+        out[has] = self.thresholds[self.offsets[:-1][has]]
+        return out
+
+
+def seed_body(n: int, volume: float, k: float, m: float, rng: np.random.Generator) -> Flaws:
+    """Seed the flaws of one brittle body of ``n`` particles and volume ``volume`` (m^3)."""
+    if n == 0:
+        return Flaws(np.zeros(1, dtype=np.int64), np.zeros(0))
+    draws: list[np.ndarray] = []
+    covered = np.zeros(n, dtype=bool)
+    total = 0
+    while not covered.all():
+        # Expected remaining draws to cover the rest: ~ n ln(uncovered) + n; draw that many.
+        missing = int(n - covered.sum())
+        batch = int(n * (np.log(missing) + 1.0)) + 16
+        idx = rng.integers(0, n, size=batch)
+        draws.append(idx)
+        covered[idx] = True
+        total += batch
+    idx = np.concatenate(draws)
+    # Stop at the flaw that covers the last uncovered particle.
+    _, first = np.unique(idx, return_index=True)
+    n_flaws = int(first.max()) + 1
+    idx = idx[:n_flaws]
+    j = np.arange(1, n_flaws + 1, dtype=np.float64)
+    eps = (j / (k * volume)) ** (1.0 / m)
+    order = np.argsort(idx, kind="stable")  # stable: thresholds stay ascending per particle
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(idx, minlength=n), out=offsets[1:])
+    return Flaws(offsets, eps[order])
+
+
+def concatenate(parts: list[Flaws]) -> Flaws:
+    """Join per-body flaw sets in particle order."""
+    offsets = [np.zeros(1, dtype=np.int64)]
+    base = 0
+    for f in parts:
+        offsets.append(f.offsets[1:] + base)
+        base += int(f.offsets[-1])
+    return Flaws(np.concatenate(offsets), np.concatenate([f.thresholds for f in parts]) if parts else np.zeros(0))
+
+
+def flaw_volume(n: int, dx: float, dimension: int, particle_volume: float) -> float:
+    """The body volume (m^3) used for flaw statistics (see the module docstring)."""
+    extent = n * particle_volume  # m^d
+    return extent * dx ** (3 - dimension)
