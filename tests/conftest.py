@@ -49,3 +49,47 @@ def seed_numpy():
 def rng() -> np.random.Generator:
     """A fresh seeded generator per test."""
     return np.random.default_rng(SEED)
+
+
+# -- launching kernels by argument name ----------------------------------------------------------
+def _neutral(name: str, arg_type, n: int, device):
+    """A value that switches an optional kernel feature off (no boundary planes, no artificial
+    stress, no kernel-gradient correction, no prescribed velocity), or None if ``name`` is not
+    such a feature. Lets the tests name only the arguments of the physics they check."""
+    if name == "planes":
+        return wp.zeros(0, dtype=arg_type.dtype, device=device)
+    if name in ("corrected", "use_art_stress"):
+        return 0
+    if name == "art_n":
+        return 4.0
+    if name in ("art_stress", "constraint_mask", "constraint_velocity"):
+        return wp.zeros(n, dtype=arg_type.dtype, device=device)
+    if name == "spacing":
+        return wp.ones(n, dtype=arg_type.dtype, device=device)
+    if name == "dt":
+        return wp.zeros(1, dtype=wp.float64, device=device)
+    return None
+
+
+def launch_kernel(kernel, dim: int, device, **args) -> None:
+    """``wp.launch`` with the arguments given by name (inputs and outputs alike). Arguments of
+    optional features that are not given get their neutral value (see ``_neutral``); any other
+    missing or unknown name is an error that names it."""
+    values = []
+    for a in kernel.adj.args:
+        if a.label in args:
+            values.append(args.pop(a.label))
+            continue
+        value = _neutral(a.label, a.type, dim, device)
+        if value is None:
+            raise TypeError(f"{kernel.key}: no value for argument {a.label!r}")
+        values.append(value)
+    if args:
+        raise TypeError(f"{kernel.key}: unknown arguments {sorted(args)}")
+    wp.launch(kernel, dim=dim, inputs=values, device=device)
+
+
+@pytest.fixture
+def launch():
+    """:func:`launch_kernel`."""
+    return launch_kernel

@@ -87,7 +87,7 @@ def test_compact_support(kernel, dimension, device):
     assert dw[inside == 0.0][0] == 0.0
     # W is largest at r = 0: sigma_d / h^d.
     w0 = tabulate(np.array([0.0]), H, kernel, dimension, device=device)[0][0]
-    assert w0 == pytest.approx(sph_kernel.NORMALISATION[kernel][dimension] / H ** dimension, rel=1e-14)
+    assert w0 == pytest.approx(sph_kernel.NORMALISATION[kernel][dimension] / H ** dimension, rel=1e-14, abs=0.0)
 
 
 # -- (c) derivative ------------------------------------------------------------------------------
@@ -135,7 +135,7 @@ def lattice(dimension: int, n: int, dx: float) -> np.ndarray:
     return x
 
 
-def lattice_density(kernel: str, h_factor: float, dimension: int, precision: str, device: str):
+def lattice_density(kernel: str, h_factor: float, dimension: int, precision: str, device: str, launch):
     """(positions, rho) of a cubic lattice, rho from summation_density through a NeighborGrid."""
     T = real_types(precision)
     D = density_kernels.build(precision)
@@ -152,8 +152,8 @@ def lattice_density(kernel: str, h_factor: float, dimension: int, precision: str
     rho = wp.zeros(N, dtype=T.Real, device=device)
     grid = NeighborGrid(dimension, SUPPORT * h, 16, N, precision, device)
     grid.build(xa)
-    wp.launch(D.summation_density, dim=N, inputs=[grid.id, xa, mass, ha, h_max, params(precision, kernel, dimension)],
-              outputs=[rho], device=device)
+    launch(D.summation_density, N, device, grid=grid.id, x=xa, mass=mass, h=ha, h_max=h_max,
+           p=params(precision, kernel, dimension), rho=rho)
     half = 0.5 * (n - 1) * dx
     interior = np.all(np.abs(x[:, :dimension]) <= half - SUPPORT * h + 1e-9 * dx, axis=1)
     assert interior.sum() >= 5
@@ -162,8 +162,8 @@ def lattice_density(kernel: str, h_factor: float, dimension: int, precision: str
 
 @pytest.mark.parametrize("dimension", DIMENSIONS)
 @pytest.mark.parametrize("kernel, h_factor", LATTICE_CASES)
-def test_lattice_reproduces_rho0(kernel, h_factor, dimension, precision, device):
-    _, rho, interior, rho0 = lattice_density(kernel, h_factor, dimension, precision, device)
+def test_lattice_reproduces_rho0(kernel, h_factor, dimension, precision, device, launch):
+    _, rho, interior, rho0 = lattice_density(kernel, h_factor, dimension, precision, device, launch)
     err = np.abs(rho[interior] / rho0 - 1.0)
     # Tolerance: twice the measured quadrature error (see LATTICE_ERROR), plus 1e-5 in float32
     # for the rounding of positions (|x| ~ 5 dx, eps_32 |x| / dx ~ 3e-7) and of ~100 summands.

@@ -1,0 +1,547 @@
+"""Every physics kernel against a NumPy all-pairs implementation, on a handful of particles.
+
+The NumPy side is written from the equations in the kernels' docstrings (kernels/density.py,
+kernels/eos.py, kernels/momentum_energy.py, kernels/sph_kernel.py), vectorised over all pairs,
+not transcribed from the Warp code. The Warp side runs the real kernels with a ``NeighborGrid``
+(sphwarp/neighbors.py) built on the positions with cell size 2 h_max.
+
+Tolerances (relative to the largest magnitude of the compared quantity):
+- float64: 1e-10. Both sides evaluate the same formulas on the same inputs in a different
+  order; the differences are a few ulps (eps_64 = 1.1e-16) of the largest summand times the
+  cancellation ratio (sum |terms| / |sum| < 1e3 here), so 1e-10 leaves a wide margin while any
+  wrong constant, sign, index or neighbour set shows up at 1e-3 or more.
+- float32: 1e-4. The inputs are rounded to float32 first and the NumPy reference is computed in
+  float64 from those rounded values, so only the kernel's float32 arithmetic differs: ~10 ulps
+  (eps_32 = 6e-8) times the same cancellation ratio, well inside 1e-4.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+from numpy.polynomial import Polynomial as P
+
+from sphwarp.kernels import density as density_kernels
+from sphwarp.kernels import eos as eos_kernels
+from sphwarp.kernels import momentum_energy as momentum_kernels
+from sphwarp.kernels.types import KERNEL_TYPES, real_types
+from sphwarp.materials import material_params, resolve_material
+from sphwarp.neighbors import NeighborGrid
+
+DIMENSIONS = [1, 2, 3]
+KERNELS = list(KERNEL_TYPES)
+TOL = {"float64": 1e-10, "float32": 1e-4}
+AV = {"av_alpha": 1.0, "av_beta": 2.0, "av_eta2": 0.01, "cfl": 0.3}
+DX = 0.01  # lattice spacing (m)
+
+
+def assert_close(actual, expected, precision, what, scale=None):
+    """max |actual - expected| <= TOL[precision] * scale (default: max |expected|)."""
+    actual, expected = np.asarray(actual, dtype=np.float64), np.asarray(expected, dtype=np.float64)
+    scale = np.max(np.abs(expected)) if scale is None else scale
+    assert scale > 0, f"{what}: reference is identically zero"
+    err = np.max(np.abs(actual - expected))
+    assert err <= TOL[precision] * scale, f"{what}: max error {err:.3e} = {err / scale:.3e} of {scale:.3e}"
+
+
+# -- NumPy reference: kernels (docstring of kernels/sph_kernel.py) ------------------------------
+def _kernel_pieces(kernel: str, dimension: int):
+    """[(q_lo, q_hi, f(q) as a polynomial in q)], and sigma_d for q = r/h."""
+    q = P([0.0, 1.0])
+    if kernel == "cubic_spline":
+        sigma = {1: 2.0 / 3.0, 2: 10.0 / (7.0 * math.pi), 3: 1.0 / math.pi}[dimension]
+        return [(0.0, 1.0, 1.0 - 1.5 * q ** 2 + 0.75 * q ** 3), (1.0, 2.0, 0.25 * (2.0 - q) ** 3)], sigma
+    u = 0.5 * q  # Dehnen & Aly use u = r/H with H = 2h, and sigma for H^d
+    if kernel == "wendland_c2":
+        f = (1 - u) ** 3 * (1 + 3 * u) if dimension == 1 else (1 - u) ** 4 * (1 + 4 * u)
+        sigma_h = {1: 5.0 / 4.0, 2: 7.0 / math.pi, 3: 21.0 / (2.0 * math.pi)}[dimension]
+    else:
+        f = (1 - u) ** 5 * (1 + 5 * u + 8 * u ** 2) if dimension == 1 else \
+            (1 - u) ** 6 * (1 + 6 * u + 35.0 / 3.0 * u ** 2)
+        sigma_h = {1: 3.0 / 2.0, 2: 9.0 / math.pi, 3: 495.0 / (32.0 * math.pi)}[dimension]
+    return [(0.0, 2.0, f)], sigma_h / 2.0 ** dimension
+
+
+def np_kernel(kernel: str, dimension: int, r: np.ndarray, h: np.ndarray):
+    """(W, dW/dr) of the docstring formulas; derivatives by NumPy's polynomial algebra."""
+    pieces, sigma = _kernel_pieces(kernel, dimension)
+    q = r / h
+    w, dw = np.zeros_like(q), np.zeros_like(q)
+    for lo, hi, f in pieces:
+        inside = (q >= lo) & (q < hi)
+        w = np.where(inside, f(q), w)
+        dw = np.where(inside, f.deriv()(q), dw)
+    return sigma / h ** dimension * w, sigma / h ** (dimension + 1) * dw
+
+
+# -- inputs ---------------------------------------------------------------------------------------
+MATERIALS = {
+    "ideal_gas": resolve_material("gas", {"base": "ideal_gas"}),
+    "aluminium": resolve_material("aluminium", {"base": "aluminium"}),
+    "basalt": resolve_material("basalt", {"base": "basalt"}),
+    "basalt_murnaghan": resolve_material("basalt_murnaghan", {"base": "basalt", "eos": "murnaghan"}),
+    "rubber": resolve_material("rubber", {"base": "rubber"}),
+}
+
+
+def material_array(names, precision, device):
+    return wp.array([material_params(MATERIALS[n], precision) for n in names],
+                    dtype=real_types(precision).MaterialParams, device=device)
+
+
+def sph_params(precision, dimension, kernel="cubic_spline", **overrides):
+    p = real_types(precision).SPHParams()
+    p.dimension = dimension
+    p.kernel_type = KERNEL_TYPES[kernel]
+    p.h_factor = 1.3
+    for k, v in {**AV, **overrides}.items():
+        setattr(p, k, v)
+    return p
+
+
+def random_deviatoric(rng, n, dimension, amplitude):
+    """Symmetric traceless 3x3 tensors. Off-diagonal entries with an unused index are zero; the
+    unused diagonal entries carry the trace remainder, as uniaxial (1D) and plane (2D) strain
+    produce, and couple to nothing since grad W has no component along unused axes."""
+    S = np.zeros((n, 3, 3))
+    for a in range(dimension):
+        for b in range(a + 1, dimension):
+            S[:, a, b] = S[:, b, a] = rng.normal(0.0, amplitude, n)
+    diag = rng.normal(0.0, amplitude, (n, 3))
+    if dimension == 1:
+        diag[:, 1] = diag[:, 2] = 0.0
+    diag -= diag.mean(axis=1, keepdims=True)
+    S[:, [0, 1, 2], [0, 1, 2]] = diag
+    return S
+
+
+class System:
+    """Random particles jittered around a lattice, as rounded NumPy arrays and Warp arrays."""
+
+    SHAPES = {1: (9,), 2: (3, 4), 3: (2, 2, 3)}  # n = 9, 12, 12
+
+    def __init__(self, rng, dimension, precision, device, velocity="mixed"):
+        T = real_types(precision)
+        self.T, self.d, self.precision, self.device = T, dimension, precision, device
+        shape = self.SHAPES[dimension]
+        grids = np.meshgrid(*[(np.arange(k) - 0.5 * (k - 1)) * DX for k in shape], indexing="ij")
+        n = grids[0].size
+        x = np.zeros((n, 3))
+        for a in range(dimension):
+            x[:, a] = grids[a].ravel() + rng.uniform(-0.2, 0.2, n) * DX
+        v = np.zeros((n, 3))
+        if velocity == "mixed":  # compression plus noise: both approaching and receding pairs
+            v[:, :dimension] = -5000.0 * x[:, :dimension] + rng.normal(0.0, 50.0, (n, dimension))
+        elif velocity == "expanding":  # homologous expansion: every pair recedes
+            v[:, :dimension] = 5000.0 * x[:, :dimension]
+        rho0 = MATERIALS["basalt"].rho0
+        self.n = n
+        self.material_names = ["basalt", "aluminium"]
+        fields = {
+            "x": x, "v": v,
+            "h": rng.uniform(1.1, 1.5, n) * DX,
+            "mass": rho0 * DX ** dimension * rng.uniform(0.8, 1.2, n),
+            "rho": rho0 * rng.uniform(0.9, 1.1, n),
+            "e": rng.uniform(1e4, 1e6, n),
+            "c": rng.uniform(2000.0, 4000.0, n),
+            "p": rng.uniform(-0.5e9, 2.0e9, n),
+            "S": random_deviatoric(rng, n, dimension, 2e8),
+            "damage": np.where(rng.random(n) < 0.3, rng.choice([0.0, 1.0], n), rng.random(n)),
+        }
+        # Round to the kernel precision once: the reference sees exactly the kernel's inputs.
+        for k, val in fields.items():
+            setattr(self, k, val.astype(T.np_dtype).astype(np.float64))
+        self.material_id = rng.integers(0, 2, n).astype(np.int32)
+        self.h_max = float(self.h.max())
+
+    def set(self, **fields):
+        for k, val in fields.items():
+            setattr(self, k, np.asarray(val, dtype=np.float64).astype(self.T.np_dtype).astype(np.float64))
+
+    def arr(self, name):
+        T, val = self.T, getattr(self, name)
+        dtype = {1: T.Real, 2: T.vec3, 3: T.mat33}[val.ndim]
+        return wp.array(val.astype(T.np_dtype), dtype=dtype, device=self.device)
+
+    def grid(self):
+        x = self.arr("x")
+        g = NeighborGrid(self.d, 2.0 * self.h_max, 8, self.n, self.precision, self.device)
+        g.build(x)
+        return g, x
+
+    def out(self, kind):
+        T = self.T
+        return wp.zeros(self.n, dtype={"scalar": T.Real, "vector": T.vec3, "tensor": T.mat33}[kind],
+                        device=self.device)
+
+    def h_max_array(self):
+        return wp.array([self.h_max], dtype=self.T.Real, device=self.device)
+
+    def stress(self):
+        """sigma = -p I + S (no damage), for the momentum tests."""
+        return self.S - self.p[:, None, None] * np.eye(3)
+
+    # -- the NumPy all-pairs geometry ------------------------------------------------------------
+    def pairs(self, kernel="cubic_spline"):
+        """r_ij = x_i - x_j, r, h_ij, the neighbour mask (r < 2 h_ij), W_ij and grad_i W_ij."""
+        rij = self.x[:, None, :] - self.x[None, :, :]
+        r = np.linalg.norm(rij, axis=2)
+        hij = 0.5 * (self.h[:, None] + self.h[None, :])
+        within = r < 2.0 * hij
+        w, dw = np_kernel(kernel, self.d, r, hij)
+        w = np.where(within, w, 0.0)
+        others = within & ~np.eye(self.n, dtype=bool)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            grad = np.where(others[:, :, None], (dw / r)[:, :, None] * rij, 0.0)
+        return {"rij": rij, "r": r, "hij": hij, "within": within, "others": others, "w": w, "grad": grad}
+
+
+@pytest.fixture(params=DIMENSIONS, ids=lambda d: f"{d}d")
+def dimension(request):
+    return request.param
+
+
+def test_systems_have_neighbours(rng, dimension):
+    s = System(rng, dimension, "float64", "cpu")
+    nb = s.pairs()["others"].sum(axis=1)
+    assert s.n >= 7 and nb.min() >= 2, nb
+    # ...and some pairs fall outside the support, so the cut-off is exercised too.
+    assert (~s.pairs()["within"]).any()
+
+
+# -- density.py ---------------------------------------------------------------------------------
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_summation_density(rng, dimension, precision, device, kernel, launch):
+    s = System(rng, dimension, precision, device)
+    D = density_kernels.build(precision)
+    g, x = s.grid()
+    rho = s.out("scalar")
+    launch(D.summation_density, s.n, device, grid=g.id, x=x, mass=s.arr("mass"), h=s.arr("h"),
+           h_max=s.h_max_array(), p=sph_params(precision, dimension, kernel), rho=rho)
+    # rho_i = sum_j m_j W(r_ij, h_ij), self term included.
+    ref = s.pairs(kernel)["w"] @ s.mass
+    assert_close(rho.numpy(), ref, precision, "rho")
+
+
+def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0):
+    D = density_kernels.build(s.precision)
+    g, x = s.grid()
+    grad_v, drho = s.out("tensor"), s.out("scalar")
+    launch(D.velocity_gradient, s.n, s.device, grid=g.id, x=x, v=s.arr("v"), mass=s.arr("mass"),
+           rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(), corrected=corrected,
+           p=sph_params(s.precision, s.d, kernel), grad_v=grad_v, drho_dt=drho)
+    return grad_v.numpy().astype(np.float64), drho.numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_velocity_gradient(rng, dimension, precision, device, kernel, launch):
+    s = System(rng, dimension, precision, device)
+    L_w, drho = run_velocity_gradient(s, launch, kernel)
+    pr = s.pairs(kernel)
+    vol = s.mass / s.rho
+    # L_i^{ab} = sum_j (m_j / rho_j) (v_j - v_i)^a (grad_i W_ij)^b
+    vji = s.v[None, :, :] - s.v[:, None, :]
+    L = np.einsum("j,ija,ijb->iab", vol, vji, pr["grad"])
+    # d rho_i / dt = rho_i sum_j (m_j / rho_j) (v_i - v_j) . grad_i W_ij  (the second form)
+    rate = s.rho * np.einsum("j,ija,ija->i", vol, -vji, pr["grad"])
+    assert_close(L_w, L, precision, "grad v")
+    assert_close(drho, rate, precision, "drho/dt")
+    # Unused dimensions stay zero, exactly.
+    assert np.all(L_w[:, dimension:, :] == 0.0) and np.all(L_w[:, :, dimension:] == 0.0)
+    # A compressing flow: the trace is negative on average (sanity of the sign convention).
+    assert np.mean(np.trace(L, axis1=1, axis2=2)) < 0.0
+
+
+def test_corrected_velocity_gradient(rng, dimension, precision, device, launch):
+    """corrected: L_i M_i^-1 with M_i = sum_j (m_j/rho_j) (x_j - x_i) (x) grad_i W_ij (unused
+    diagonal entries of M set to 1, so it is invertible in 1D and 2D)."""
+    s = System(rng, dimension, precision, device)
+    L_w, drho = run_velocity_gradient(s, launch, corrected=1)
+    pr = s.pairs()
+    vol = s.mass / s.rho
+    L = np.einsum("j,ija,ijb->iab", vol, s.v[None, :, :] - s.v[:, None, :], pr["grad"])
+    M = np.einsum("j,ija,ijb->iab", vol, -pr["rij"], pr["grad"])
+    for k in range(dimension, 3):
+        M[:, k, k] = 1.0
+    ref = L @ np.linalg.inv(M)
+    assert_close(L_w, ref, precision, "corrected grad v")
+    assert_close(drho, -s.rho * np.trace(ref, axis1=1, axis2=2), precision, "corrected drho/dt")
+
+
+def test_corrected_velocity_gradient_exact_for_linear_fields(rng, dimension, precision, device, launch):
+    """The correction makes L exact for v = G x (first-order consistency), even at the edges of
+    this small cluster, where the uncorrected sum is far off."""
+    s = System(rng, dimension, precision, device)
+    G = np.zeros((3, 3))
+    G[:dimension, :dimension] = rng.normal(0.0, 1000.0, (dimension, dimension))
+    s.set(v=s.x @ G.T + rng.normal(0.0, 1.0, 3) * np.array([1.0] * dimension + [0.0] * (3 - dimension)))
+    L_w, _ = run_velocity_gradient(s, launch, corrected=1)
+    # Exact up to round-off in x_j - x_i and in M^-1 (float32: eps_32 |x| / dx ~ 1e-6 of G,
+    # amplified by the condition number of M at the cluster's edges).
+    tol = {"float64": 1e-10, "float32": 1e-3}[precision]
+    assert np.max(np.abs(L_w - G)) <= tol * np.max(np.abs(G)), np.max(np.abs(L_w - G))
+    L_plain, _ = run_velocity_gradient(s, launch, corrected=0)
+    assert np.max(np.abs(L_plain - G)) > 0.1 * np.max(np.abs(G))
+
+
+# -- eos.py -------------------------------------------------------------------------------------
+def np_pressure(m, rho, e):
+    """p(rho, e) in float64 from the formulas of the kernels/eos.py docstring."""
+    r0 = m.rho0
+    if m.eos == "ideal_gas":
+        return (m.gamma - 1.0) * rho * e
+    if m.eos == "mie_gruneisen":
+        eta = 1.0 - r0 / rho
+        k0 = r0 * m.c0 ** 2
+        p_h = k0 * eta / (1.0 - m.s * eta) ** 2 if eta >= 0.0 else k0 * eta
+        e_h = p_h * eta / (2.0 * r0)
+        return p_h + m.gamma0 * r0 * (e - e_h)
+    if m.eos == "tillotson":
+        # Benz & Asphaug (1999) eqs. A1-A3: eta = rho/rho0, mu = eta - 1.
+        a, b, A, B, E0 = m.tillotson_a, m.tillotson_b, m.tillotson_A, m.tillotson_B, m.tillotson_E0
+        eta = rho / r0
+        mu = eta - 1.0
+        omega = e / (E0 * eta ** 2) + 1.0
+        p_c = (a + b / omega) * rho * e + A * mu + B * mu ** 2
+        z = r0 / rho - 1.0
+        p_e = a * rho * e + (b * rho * e / omega + A * mu * math.exp(-m.tillotson_beta * z)) * math.exp(
+            -m.tillotson_alpha * z ** 2)
+        if rho >= r0 or e <= m.tillotson_E_iv:
+            return p_c
+        if e >= m.tillotson_E_cv:
+            return p_e
+        return ((e - m.tillotson_E_iv) * p_e + (m.tillotson_E_cv - e) * p_c) / (
+            m.tillotson_E_cv - m.tillotson_E_iv)
+    if m.eos == "murnaghan":
+        return m.murnaghan_K0 / m.murnaghan_n * ((rho / r0) ** m.murnaghan_n - 1.0)
+    assert m.eos == "linear"
+    return m.bulk_modulus * (rho / r0 - 1.0)
+
+
+def fd4(f, x, step):
+    """Fourth-order central difference f'(x): truncation ~ step^4 f^(5) / 30."""
+    return (8.0 * (f(x + step) - f(x - step)) - (f(x + 2 * step) - f(x - 2 * step))) / (12.0 * step)
+
+
+def fd6(f, x, step):
+    """Richardson extrapolation of fd4 with steps h and h/2: sixth order, so with h = 1e-3 x the
+    truncation (~h^6) and the round-off (~eps/h ~ 1e-13) are both far below 1e-10."""
+    return (16.0 * fd4(f, x, 0.5 * step) - fd4(f, x, step)) / 15.0
+
+
+def np_eos(m, rho, e):
+    """(p, c^2 before the floor, c^2 floor, magnitude scales of p and c^2) from NumPy FD:
+    c^2 = (dp/drho)_e + p / rho^2 (dp/de)_rho."""
+    p = np_pressure(m, rho, e)
+    dp_drho = fd6(lambda r: np_pressure(m, r, e), rho, 1e-3 * rho)
+    dp_de = fd6(lambda x: np_pressure(m, rho, x), e, 1e-3 * e if e > 0 else 1e-3)
+    c2 = dp_drho + p / rho ** 2 * dp_de
+    k_ref = {"tillotson": m.tillotson_A, "ideal_gas": 0.0}.get(m.eos, m.bulk_modulus)
+    floor = eos_kernels.C2_FLOOR * k_ref / m.rho0
+    # How far p and c^2 move when their inputs move by a relative epsilon: the natural scale of
+    # their round-off (the terms of p are of order rho dp/drho and e dp/de, not of order p).
+    p_scale = abs(p) + rho * abs(dp_drho) + e * abs(dp_de)
+    c2_scale = abs(dp_drho) + abs(p * dp_de) / rho ** 2 + floor
+    return p, c2, floor, p_scale, c2_scale
+
+
+#: (material, rho / rho0, e in J/kg, what the state exercises)
+EOS_STATES = {
+    "ideal_gas": ("ideal_gas", 1.3, 2.5e5),
+    "mie_gruneisen_compression": ("aluminium", 1.15, 2e5),
+    "mie_gruneisen_tension": ("aluminium", 0.93, 5e4),
+    "tillotson_compressed": ("basalt", 1.1, 2e6),
+    "tillotson_compressed_hot": ("basalt", 1.05, 3e7),  # rho > rho0: p_c even above E_cv
+    "tillotson_cold_expanded": ("basalt", 0.9, 1e6),  # e < E_iv: p_c
+    "tillotson_expanded_hot": ("basalt", 0.8, 4e7),  # e > E_cv: p_e
+    "tillotson_intermediate": ("basalt", 0.85, 1e7),  # E_iv < e < E_cv: blend of p_c and p_e
+    "tillotson_sound_speed_floor": ("basalt", 0.45, 1e3),  # dp/drho < 0: c^2 floored
+    "murnaghan_compression": ("basalt_murnaghan", 1.08, 1e5),
+    "murnaghan_tension": ("basalt_murnaghan", 0.95, 1e5),
+    "linear_compression": ("rubber", 1.02, 0.0),
+    "linear_tension": ("rubber", 0.97, 0.0),
+}
+
+
+@pytest.mark.parametrize("state", list(EOS_STATES))
+def test_equation_of_state(state, precision, device, launch):
+    name, rho_factor, e = EOS_STATES[state]
+    m = MATERIALS[name]
+    T = real_types(precision)
+    rho = float(np.array(rho_factor * m.rho0, dtype=T.np_dtype))
+    e = float(np.array(e, dtype=T.np_dtype))
+    # Each state lies where its label says (and away from branch edges: the FD steps stay inside).
+    if name == "basalt":
+        expanded = rho < m.rho0 and e > m.tillotson_E_iv
+        branch = "p_e" if expanded and e >= m.tillotson_E_cv else "blend" if expanded else "p_c"
+        assert branch == {"tillotson_expanded_hot": "p_e", "tillotson_intermediate": "blend"}.get(state, "p_c")
+    ids = np.zeros(1, dtype=np.int32)
+    pressure = wp.zeros(1, dtype=T.Real, device=device)
+    sound = wp.zeros(1, dtype=T.Real, device=device)
+    launch(eos_kernels.build(precision).equation_of_state, 1, device, material_id=wp.array(ids, device=device),
+           materials=material_array([name], precision, device), rho=wp.array([rho], dtype=T.Real, device=device),
+           e=wp.array([e], dtype=T.Real, device=device), pressure=pressure, sound_speed=sound)
+    p_ref, c2_raw, floor, p_scale, c2_scale = np_eos(m, rho, e)
+    if state.endswith("floor"):
+        assert c2_raw < floor
+    else:
+        assert c2_raw > floor
+    if state.endswith("tension"):
+        assert p_ref < 0.0
+    c2_ref = max(c2_raw, floor)
+    p_w, c_w = float(pressure.numpy()[0]), float(sound.numpy()[0])
+    assert abs(p_w - p_ref) <= TOL[precision] * p_scale, (state, p_w, p_ref, abs(p_w - p_ref) / p_scale)
+    # c compared through c^2 (the sixth-order FD is good to ~1e-13 of c2_scale in float64).
+    assert abs(c_w ** 2 - c2_ref) <= TOL[precision] * c2_scale, (state, c_w ** 2, c2_ref,
+                                                                abs(c_w ** 2 - c2_ref) / c2_scale)
+    # The closed forms quoted in the docstring, where it gives one.
+    if name == "ideal_gas":
+        assert c2_ref == pytest.approx(m.gamma * (m.gamma - 1.0) * e, rel=1e-9, abs=0.0)
+    if name == "basalt_murnaghan":
+        c2_murnaghan = m.murnaghan_K0 / m.rho0 * (rho / m.rho0) ** (m.murnaghan_n - 1)
+        assert c2_ref == pytest.approx(c2_murnaghan, rel=1e-9, abs=0.0)
+    if name == "rubber":
+        assert c2_ref == pytest.approx(m.bulk_modulus / m.rho0, rel=1e-9, abs=0.0)
+
+
+# -- momentum_energy.py -------------------------------------------------------------------------
+def test_effective_stress(rng, precision, device, launch):
+    T = real_types(precision)
+    n = 12
+    s = System(rng, 3, precision, device)
+    # Tension and compression, each intact, partly and fully damaged, then random states.
+    p = np.concatenate([[-1e9, 1e9, 0.0, -2e9, -3e8, 2e9], rng.uniform(-1e9, 1e9, n - 6)])
+    damage = np.concatenate([[0.0, 1.0, 0.5, 1.0, 0.5, 0.25], rng.uniform(0.0, 1.0, n - 6)])
+    s.set(p=p, damage=damage)
+    p, damage = s.p, s.damage
+    out = s.out("tensor")
+    launch(momentum_kernels.build(precision).effective_stress, n, device, pressure=s.arr("p"),
+           deviatoric_stress=s.arr("S"), damage=s.arr("damage"), stress=out)
+    # sigma = -p' I + (1 - D) S, p' = (1 - D) p in tension, p' = p in compression.
+    p_eff = np.where(p < 0.0, (1.0 - damage) * p, p)
+    ref = (1.0 - damage)[:, None, None] * s.S - p_eff[:, None, None] * np.eye(3)
+    sigma = out.numpy()
+    assert_close(sigma, ref, precision, "sigma")
+    # Fully damaged: no tension and no shear left; compression survives.
+    full = damage == 1.0
+    assert np.all(sigma[full & (p < 0)] == 0.0)
+    np.testing.assert_allclose(sigma[full & (p > 0)], -p[full & (p > 0), None, None] * np.eye(3), rtol=1e-6)
+
+
+def np_momentum_energy(s: System, sigma, kernel="cubic_spline", alpha=1.0, beta=2.0, eta2=0.01, cfl=0.3):
+    """NumPy all pairs from the kernels/momentum_energy.py docstring.
+    Returns accel, de/dt, dt_signal, the pair forces F_ij = A_ij grad_i W_ij and max_j |mu_ij|."""
+    pr = s.pairs(kernel)
+    rij, r, hij, others, grad = pr["rij"], pr["r"], pr["hij"], pr["others"], pr["grad"]
+    vij = s.v[:, None, :] - s.v[None, :, :]
+    vr = np.einsum("ija,ija->ij", vij, rij)
+    approaching = others & (vr < 0.0)
+    mu = np.where(approaching, hij * vr / (r ** 2 + eta2 * hij ** 2), 0.0)
+    cbar = 0.5 * (s.c[:, None] + s.c[None, :])
+    rhobar = 0.5 * (s.rho[:, None] + s.rho[None, :])
+    Pi = np.where(approaching, (-alpha * cbar * mu + beta * mu ** 2) / rhobar, 0.0)
+    s_rho2 = sigma / s.rho[:, None, None] ** 2
+    A = s_rho2[:, None] + s_rho2[None, :] - Pi[:, :, None, None] * np.eye(3)
+    F = np.einsum("ijab,ijb->ija", A, grad)
+    accel = np.einsum("j,ija->ia", s.mass, F)
+    de = -0.5 * np.einsum("j,ija,ija->i", s.mass, vij, F)
+    G = np.array([MATERIALS[s.material_names[k]].shear_modulus for k in s.material_id])
+    c_long = np.sqrt(s.c ** 2 + 4.0 * G / (3.0 * s.rho))
+    mu_max = np.max(np.abs(mu), axis=1)
+    dt_cfl = s.h / (c_long + 0.6 * (alpha * c_long + beta * mu_max))
+    a_mag = np.linalg.norm(accel, axis=1)
+    with np.errstate(divide="ignore"):
+        dt_force = np.where(a_mag > 0, np.sqrt(s.h / a_mag), np.inf)
+    dt_i = cfl * np.minimum(dt_cfl, dt_force)
+    return {"accel": accel, "de": de, "dt": dt_i.min(), "F": F, "Pi": Pi, "approaching": approaching,
+            "dt_cfl": dt_cfl, "dt_force": dt_force}
+
+
+def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", **av):
+    T = s.T
+    g, x = s.grid()
+    accel, de = s.out("vector"), s.out("scalar")
+    dt_signal = wp.array([1e30], dtype=T.Real, device=s.device)
+    sig = wp.array(sigma.astype(T.np_dtype), dtype=T.mat33, device=s.device)
+    launch(momentum_kernels.build(s.precision).momentum_energy, s.n, s.device, grid=g.id, x=x, v=s.arr("v"),
+           mass=s.arr("mass"), rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(), sound_speed=s.arr("c"),
+           stress=sig, material_id=wp.array(s.material_id, device=s.device),
+           materials=material_array(s.material_names, s.precision, s.device),
+           p=sph_params(s.precision, s.d, kernel, **av), accel=accel, de_dt=de, dt_signal=dt_signal)
+    return accel.numpy().astype(np.float64), de.numpy().astype(np.float64), float(dt_signal.numpy()[0])
+
+
+def check_conservation(s: System, ref, accel, de, precision):
+    """sum_i m_i a_i = 0 and sum_i m_i (v_i . a_i + de_i/dt) = 0 to round-off.
+
+    Each pair term enters twice with opposite signs, so the sums vanish identically; what is
+    left is round-off, bounded by a few ulps times the sum of the magnitudes of the pair terms
+    (not of the per-particle totals, which already cancel): 1e-12 of that in float64 and 1e-5
+    in float32 (n^2 ~ 150 terms of ~eps_32 each)."""
+    tol = {"float64": 1e-12, "float32": 1e-5}[precision]
+    pair_mag = np.einsum("i,j,ij->", s.mass, s.mass, np.linalg.norm(ref["F"], axis=2))
+    momentum = np.einsum("i,ia->a", s.mass, accel)
+    assert np.max(np.abs(momentum)) <= tol * pair_mag, (momentum, pair_mag)
+    vmax = np.max(np.linalg.norm(s.v, axis=1))
+    energy = np.sum(s.mass * (np.einsum("ia,ia->i", s.v, accel) + de))
+    assert abs(energy) <= tol * 2.0 * vmax * pair_mag, (energy, vmax * pair_mag)
+    # ...and the semi-discrete identity holds exactly in the reference itself.
+    assert np.max(np.abs(np.einsum("i,ia->a", s.mass, ref["accel"]))) <= 1e-13 * pair_mag
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_momentum_energy(rng, dimension, precision, device, kernel, launch):
+    s = System(rng, dimension, precision, device)
+    sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
+    accel, de, dt = run_momentum_energy(s, sigma, launch, kernel)
+    ref = np_momentum_energy(s, sigma, kernel)
+    # The artificial viscosity is active on some pairs and off on others.
+    assert ref["approaching"].any() and (s.pairs(kernel)["others"] & ~ref["approaching"]).any()
+    assert_close(accel, ref["accel"], precision, "accel")
+    assert_close(de, ref["de"], precision, "de/dt")
+    assert dt == pytest.approx(ref["dt"], rel=TOL[precision], abs=0.0), (dt, ref["dt"])
+    assert np.all(accel[:, dimension:] == 0.0), "acceleration along an unused axis"
+    check_conservation(s, ref, accel, de, precision)
+
+
+def test_artificial_viscosity_alone(rng, dimension, precision, device, launch):
+    """No stress: the only force is the viscosity of approaching pairs; it heats (sum m de > 0)."""
+    s = System(rng, dimension, precision, device)
+    sigma = np.zeros((s.n, 3, 3))
+    accel, de, dt = run_momentum_energy(s, sigma, launch)
+    ref = np_momentum_energy(s, sigma)
+    assert np.count_nonzero(ref["Pi"] > 0.0) >= 2
+    assert_close(accel, ref["accel"], precision, "accel (viscosity)")
+    assert_close(de, ref["de"], precision, "de/dt (viscosity)")
+    assert dt == pytest.approx(ref["dt"], rel=TOL[precision], abs=0.0)
+    check_conservation(s, ref, accel, de, precision)
+    # Each pair term of de is -1/2 m_j v_ij . (-Pi_ij grad_i W_ij) >= 0: viscosity only heats.
+    assert np.sum(s.mass * de) > 0.0 and np.all(ref["de"] >= -1e-12 * np.max(np.abs(ref["de"])))
+
+
+def test_artificial_viscosity_off_when_receding(rng, dimension, precision, device, launch):
+    """Homologous expansion: every pair recedes, Pi = 0, so no stress means no force at all."""
+    s = System(rng, dimension, precision, device, velocity="expanding")
+    accel, de, dt = run_momentum_energy(s, np.zeros((s.n, 3, 3)), launch)
+    assert np.all(accel == 0.0) and np.all(de == 0.0)
+    # dt from the signal speed alone: mu_max = 0 and no force.
+    G = np.array([MATERIALS[s.material_names[k]].shear_modulus for k in s.material_id])
+    c_long = np.sqrt(s.c ** 2 + 4.0 * G / (3.0 * s.rho))
+    assert dt == pytest.approx(np.min(0.3 * s.h / (1.6 * c_long)), rel=TOL[precision], abs=0.0)
+
+
+def test_dt_force_criterion(rng, dimension, precision, device, launch):
+    """dt_signal takes the force limit sqrt(h/|a|) where it is the smaller one: a gas (G = 0)
+    with a tiny sound speed, at rest, under a large pressure."""
+    s = System(rng, dimension, precision, device, velocity="rest")
+    s.material_names = ["ideal_gas", "ideal_gas"]
+    s.set(c=np.full(s.n, 1.0))
+    sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
+    accel, de, dt = run_momentum_energy(s, sigma, launch)
+    ref = np_momentum_energy(s, sigma)
+    i = np.argmin(np.minimum(ref["dt_cfl"], ref["dt_force"]))
+    assert ref["dt_force"][i] < ref["dt_cfl"][i]
+    assert dt == pytest.approx(ref["dt"], rel=TOL[precision], abs=0.0)
+    assert_close(accel, ref["accel"], precision, "accel")
+    assert np.all(de == 0.0)  # at rest: no work
