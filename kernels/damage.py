@@ -2,8 +2,9 @@
 sec. 3; 1995, Comput. Phys. Commun. 87, 253; Grady & Kipp 1980).
 
 Each particle carries its flaws' activation strains (sphwarp/flaws.py, ascending). Per step:
-- local tensile strain eps = sigma_t / ((1 - D) E), sigma_t the largest principal value of the
-  undamaged stress -p I + S (no activation when sigma_t <= 0);
+- local tensile strain eps = sigma_t / E, sigma_t the largest principal value of the
+  undamaged stress -p I + S (no activation when sigma_t <= 0); this equals Benz & Asphaug's
+  sigma_damaged / ((1 - D) E), since the stress the material carries is (1 - D) times it;
 - n_now = number of flaws with threshold <= eps; n_act = max over time of n_now (flaws, once
   active, stay active);
 - growth while in tension: d(D^(1/3))/dt = n_now c_g / R_s, c_g = 0.4 c_l the crack speed and
@@ -69,9 +70,7 @@ def build(precision: str) -> SimpleNamespace:
         if st <= Real(0.0):
             return
         D = damage[i]
-        n_now = end - start
-        if D < Real(1.0):
-            n_now = count_below(thresholds, start, end, st / ((Real(1.0) - D) * m.youngs_modulus))
+        n_now = count_below(thresholds, start, end, st / m.youngs_modulus)
         if n_now == 0:
             return
         n_act = wp.max(active_flaws[i], Real(n_now))
