@@ -7,12 +7,16 @@ Each particle carries its flaws' activation strains (sphwarp/flaws.py, ascending
   sigma_damaged / ((1 - D) E), since the stress the material carries is (1 - D) times it;
 - n_now = number of flaws with threshold <= eps; n_act = max over time of n_now (flaws, once
   active, stay active);
-- growth while in tension: d(D^(1/3))/dt = n_now c_g / R_s, c_g = 0.4 c_l the crack speed and
-  R_s = h the particle's flaw size;
+- growth while in tension: d(D^(1/3))/dt = n_now^(1/3) c_g / R_s, c_g = 0.4 c_l the crack
+  speed and R_s = h the particle's flaw size. Each active flaw grows a crack whose volume is
+  (c_g t)^3 (Grady & Kipp 1980), so n flaws give D = n (c_g t / R_s)^3, hence the cube root;
+  it is this form that yields the Grady-Kipp law sigma_peak ~ edot^(3/(m+3)) under a constant
+  strain rate (a rate linear in n, as some codes use, gives edot^(1/(m+1)) instead; measured
+  here: 0.07 for m = 9, against 0.25 expected, see tests/test_fracture.py);
 - D <= n_act / n_tot (a particle with few active flaws cannot be fully damaged), D never
   decreases, D <= 1.
 D^(1/3) is integrated with a forward step from the rate of the last evaluation: with a
-constant rate this is exact, D(t) = (n c_g t / h)^3. The time step is limited so that D^(1/3)
+constant rate this is exact, D(t) = n (c_g t / h)^3. The time step is limited so that D^(1/3)
 grows by at most DAMAGE_STEP per step.
 """
 
@@ -77,7 +81,7 @@ def build(precision: str) -> SimpleNamespace:
         active_flaws[i] = n_act
         if D >= n_act / Real(end - start):
             return  # at its cap: no growth, no time-step limit
-        g = Real(n_now) * m.crack_speed / h[i]
+        g = wp.pow(Real(n_now), Real(third)) * m.crack_speed / h[i]
         rate[i] = g
         wp.atomic_min(dt_signal, 0, Real(DAMAGE_STEP) / g)
 

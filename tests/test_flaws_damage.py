@@ -95,23 +95,23 @@ def run_damage(precision, device, stress, n_flaws, thresholds, steps, dt, h):
 @pytest.mark.parametrize("precision", ["float32", "float64"])
 def test_damage_at_constant_strain_follows_the_analytic_law(precision, device):
     """Constant tensile strain eps = sigma/E above 3 of 5 thresholds: n_act = 3,
-    D(t) = (3 c_g t / h)^3 until the cap n_act/n_tot = 0.6 (forward steps are exact for a
+    D(t) = 3 (c_g t / h)^3 until the cap n_act/n_tot = 0.6 (forward steps are exact for a
     constant rate; float32 round-off only)."""
     basalt = library_material("basalt")
     E = basalt.youngs_modulus
     stress = 1e-3 * E
     thresholds = np.array([2e-4, 5e-4, 9e-4, 2e-3, 5e-3])
-    h, dt, steps = 1e-3, 2e-9, 120
+    h, dt, steps = 1e-3, 2e-9, 200
     D, active, dt_limit, _ = run_damage(precision, device, stress, 5, thresholds, steps, dt, h)
     assert active == 3
     c_g = 0.4 * basalt.longitudinal_sound_speed
     t = dt * np.arange(1, steps + 1)
-    expected = np.minimum((3 * c_g * t / h) ** 3, 0.6)
+    expected = np.minimum(3 * (c_g * t / h) ** 3, 0.6)
     tol = 1e-5 if precision == "float32" else 1e-12
     np.testing.assert_allclose(D, expected, rtol=tol, atol=tol)
     assert D[-1] == pytest.approx(0.6, rel=tol)  # the cap was reached
     # the time-step limit: D^(1/3) grows by at most DAMAGE_STEP per step while growing
-    assert dt_limit == pytest.approx(damage_kernels.DAMAGE_STEP * h / (3 * c_g), rel=1e-5)
+    assert dt_limit == pytest.approx(damage_kernels.DAMAGE_STEP * h / (3 ** (1 / 3) * c_g), rel=1e-5)
 
 
 def test_no_damage_in_compression_or_below_threshold():
