@@ -277,13 +277,38 @@ class Simulation:
         c = self.clock.read()
         self.clock.set(t_stop=t_stop, dt=max(min(c["dt_cfl"], t_stop - c["time"]), 0.0))
 
+    #: On CUDA, pairs of steps are captured once as a CUDA graph and replayed (no per-launch
+    #: overhead, no host synchronisation). Set to False to launch kernel by kernel.
+    use_cuda_graphs = True
+
     def step(self, n: int = 1) -> None:
         """Take ``n`` steps (no host synchronisation in between)."""
+        if self.device.is_cuda and self.use_cuda_graphs:
+            while n >= 2:
+                wp.capture_launch(self._step_pair_graph())
+                n -= 2
         for _ in range(n):
             a, b = self._states
             self.stepper.step(a, b, self.clock)
             self._states = (b, a)
         self.state = self._states[0]
+
+    def _step_pair_graph(self):
+        """The CUDA graph of two steps a -> b -> a for the current buffer order (captured lazily;
+        every array a step touches is allocated up front, so the graph stays valid)."""
+        a, b = self._states
+        key = (id(a), id(b))
+        graphs = self.__dict__.setdefault("_graphs", {})
+        if key not in graphs:
+            with wp.ScopedCapture(device=self.device) as capture:
+                self.stepper.step(a, b, self.clock)
+                self.stepper.step(b, a, self.clock)
+            graphs[key] = capture.graph
+        return graphs[key]
+
+    def invalidate_cuda_graphs(self) -> None:
+        """Forget captured graphs (after replacing any array of the state, model or stepper)."""
+        self.__dict__.pop("_graphs", None)
 
     def advance_to(self, t_stop: float, chunk: int = 10, on_chunk: Callable[[dict], None] | None = None,
                    max_steps: int | None = None) -> None:

@@ -1,0 +1,199 @@
+"""Device benchmark: the 3D basalt bullet (strength and damage on) at a sweep of particle counts.
+
+    python benchmarks/bench_devices.py --devices cpu,cuda:0 --sizes 1e4,1e5,1e6 \
+        --precisions float32,float64 --out benchmarks/results/devices.json
+
+For every (device, precision, size): particles, neighbours per particle, ms per step (median of
+``--repeats`` timed runs of ``--steps`` steps each, after a warm-up that compiles the kernels and
+captures the CUDA graph), particle-steps per second, a per-stage breakdown (one extra pass with
+a device synchronisation around every stage, graphs off), peak device memory and bytes per
+particle. A particle-step is one particle advanced by one full step (every rate evaluation the
+integrator needs: one, for the kick-drift-kick scheme). Prints a markdown table, writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "basalt_bullet_300_3d.toml"
+#: particles at dx = 1 mm (target block 80 x 40 x 40 mm plus the bullet)
+N_AT_1MM = 1.28e5 + 340
+
+#: stepper method -> stage name in the breakdown
+STAGES = {
+    "build_neighbor_grid": "neighbour grid",
+    "eval_summation_density": "density",
+    "eval_velocity_gradient": "density",  # continuity + velocity gradient: one pair loop
+    "eval_equation_of_state": "EOS",
+    "eval_stress_rate": "stress",
+    "apply_plasticity": "stress",
+    "eval_artificial_stress": "stress",
+    "eval_effective_stress": "stress",
+    "eval_damage_rate": "damage",
+    "update_damage": "damage",
+    "eval_momentum_energy": "momentum-energy",
+    "reset_dt_signal": "integrate",
+    "choose_dt": "integrate",
+}
+
+
+def build(device: str, precision: str, n_target: float):
+    from sphwarp.scenario import load_scenario
+    from sphwarp.simulation import Simulation
+
+    dx = 1e-3 * (N_AT_1MM / n_target) ** (1.0 / 3.0)
+    sc = load_scenario(SCENARIO, [f"bodies.0.dx={dx!r}", f"bodies.1.dx={dx!r}", f'simulation.precision="{precision}"',
+                                  "sph.grid_cells=256" if n_target > 3e6 else "sph.grid_cells=128"])
+    return Simulation(sc, device=device)
+
+
+def neighbours_per_particle(sim) -> float:
+    from sphwarp.kernels import diagnostics
+
+    K = diagnostics.build(sim.precision)
+    st = sim.stepper
+    st.build_neighbor_grid(sim.state.position)
+    count = wp.zeros(sim.n_particles, dtype=wp.int32, device=sim.device)
+    mx = wp.zeros(1, dtype=wp.int32, device=sim.device)
+    wp.launch(K.neighbour_count, dim=sim.n_particles,
+              inputs=[st.grid.id, sim.state.position, sim.state.smoothing_length, st.h_max],
+              outputs=[count, mx], device=sim.device)
+    return float(count.numpy().mean())
+
+
+def stage_breakdown(sim, steps: int) -> dict[str, float]:
+    """ms per step per stage: each stepper stage wrapped in device synchronisations."""
+    st = sim.stepper
+    totals: dict[str, float] = {}
+    originals = {}
+
+    def wrap(name, fn):
+        def timed(*a, **k):
+            wp.synchronize_device(sim.device)
+            t0 = time.perf_counter()
+            out = fn(*a, **k)
+            wp.synchronize_device(sim.device)
+            totals[STAGES[name]] = totals.get(STAGES[name], 0.0) + time.perf_counter() - t0
+            return out
+        return timed
+
+    for name in STAGES:
+        if hasattr(st, name):
+            originals[name] = getattr(st, name)
+            setattr(st, name, wrap(name, originals[name]))
+    graphs = sim.use_cuda_graphs
+    sim.use_cuda_graphs = False
+    try:
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        sim.step(steps)
+        wp.synchronize_device(sim.device)
+        total = time.perf_counter() - t0
+    finally:
+        sim.use_cuda_graphs = graphs
+        for name, fn in originals.items():
+            setattr(st, name, fn)
+    out = {k: 1e3 * v / steps for k, v in totals.items()}
+    out["integrate"] = out.get("integrate", 0.0) + max(1e3 * total / steps - sum(out.values()), 0.0)
+    return out
+
+
+def peak_memory(device) -> int | None:
+    d = wp.get_device(device)
+    if not d.is_cuda:
+        return None
+    try:
+        return int(wp.get_mempool_used_mem_high(d))
+    except Exception:  # older Warp: fall back to the driver's view
+        return int(d.total_memory - d.free_memory)
+
+
+def run_one(device: str, precision: str, n_target: float, steps: int, repeats: int) -> dict:
+    d = wp.get_device(device)
+    if d.is_cuda:
+        try:
+            wp.reset_mempool_used_mem_high(d)
+        except Exception:
+            pass
+    sim = build(device, precision, n_target)
+    n = sim.n_particles
+    sim.step(4)  # warm-up: compile, capture the graph
+    wp.synchronize_device(device)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.step(steps)
+        wp.synchronize_device(device)
+        times.append((time.perf_counter() - t0) / steps)
+    ms = 1e3 * statistics.median(times)
+    stages = stage_breakdown(sim, max(2, steps // 2))
+    mem = peak_memory(device)
+    diag = sim.diagnostics()
+    return {"device": device, "device_name": d.name, "precision": precision, "particles": n,
+            "neighbours": neighbours_per_particle(sim), "ms_per_step": ms,
+            "ms_per_step_all": [1e3 * t for t in times], "particle_steps_per_s": n / (ms / 1e3),
+            "stages_ms": stages, "peak_device_bytes": mem, "bytes_per_particle": (mem / n) if mem else None,
+            "finite": bool(np.isfinite(diag["total_energy"])), "steps": steps, "repeats": repeats}
+
+
+def table(rows: list[dict]) -> str:
+    stage_names = ["neighbour grid", "density", "EOS", "stress", "damage", "momentum-energy", "integrate"]
+    head = ["device", "precision", "particles", "nbrs", "ms/step", "particle-steps/s", *stage_names, "B/particle"]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        st = r["stages_ms"]
+        bpp = f"{r['bytes_per_particle']:.0f}" if r["bytes_per_particle"] else "-"
+        out.append("| " + " | ".join([r["device_name"], r["precision"], f"{r['particles']:,}", f"{r['neighbours']:.0f}",
+                                      f"{r['ms_per_step']:.3f}", f"{r['particle_steps_per_s']:.3g}",
+                                      *[f"{st.get(s, 0.0):.3f}" for s in stage_names], bpp]) + " |")
+    return "\n".join(out)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--devices", default="cpu" + (",cuda:0" if wp.get_cuda_device_count() else ""))
+    p.add_argument("--sizes", default="1e4,1e5,1e6")
+    p.add_argument("--precisions", default="float32,float64")
+    p.add_argument("--steps", type=int, default=20)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--max-cpu-size", type=float, default=2e5, help="skip larger sizes on the CPU")
+    p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "devices.json"))
+    args = p.parse_args(argv)
+    wp.init()
+    rows = []
+    for device in args.devices.split(","):
+        for precision in args.precisions.split(","):
+            for size in [float(s) for s in args.sizes.split(",")]:
+                if not wp.get_device(device).is_cuda and size > args.max_cpu_size:
+                    continue
+                steps = args.steps if wp.get_device(device).is_cuda else max(2, min(args.steps, int(2e6 / size)))
+                try:
+                    r = run_one(device, precision, size, steps, args.repeats)
+                except Exception as err:  # out of memory ends the sweep for this device/precision
+                    print(f"{device} {precision} {size:.3g}: stopped: {type(err).__name__}: {err}", file=sys.stderr)
+                    break
+                rows.append(r)
+                print(f"{r['device_name']} {precision} N={r['particles']:,}: {r['ms_per_step']:.3f} ms/step, "
+                      f"{r['particle_steps_per_s']:.3g} particle-steps/s", file=sys.stderr, flush=True)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or None, "warp": wp.__version__,
+            "python": platform.python_version(), "command": " ".join(sys.argv), "scenario": str(SCENARIO.name)}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+    print(table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
