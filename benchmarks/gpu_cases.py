@@ -1,0 +1,189 @@
+"""GPU-scale verification runs whose numbers go into the README (run on a CUDA device).
+
+    python benchmarks/gpu_cases.py --out OUT_DIR [--cases rings,taylor,rod,nakamura,bullet3d]
+
+Writes OUT_DIR/gpu_cases.json and a PNG per case. Each case prints what it measured.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from sphwarp.simulation import Simulation  # noqa: E402
+
+DEVICE = "cuda:0"
+
+
+def scatter(path, x, c, title, label, vmin=None, vmax=None, cmap="viridis"):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    sc = ax.scatter(x[:, 0], x[:, 1], c=c, s=0.5, vmin=vmin, vmax=vmax, cmap=cmap)
+    ax.set_aspect("equal")
+    ax.set_title(title)
+    fig.colorbar(sc, ax=ax, label=label)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def case_rings(out: Path) -> dict:
+    """PySPH's rings setup (dx = 0.5 mm), with and without artificial stress."""
+    from test_solid_cases import initial_neighbour_pairs
+
+    res = {}
+    for eps in (0.3, 0.0):
+        sim = Simulation.from_file(ROOT / "scenarios/colliding_rings.toml", device=DEVICE,
+                                   overrides=["simulation.t_end=6e-4", f"sph.artificial_stress={eps}"])
+        x0, body, m = sim.field("position"), sim.field("body_id"), sim.field("mass")
+        pairs = initial_neighbour_pairs(x0, body, 5e-4)
+        e0 = sim.diagnostics()["total_energy"]
+        ke, worst, t0 = [], 0.0, time.perf_counter()
+        for t in np.linspace(2e-5, 6e-4, 30):
+            sim.advance_to(t)
+            x = sim.field("position")
+            worst = max(worst, float(np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1).max()))
+            ke.append((float(t), sim.diagnostics()["kinetic_energy"]))
+        wall = time.perf_counter() - t0
+        v = sim.field("velocity")
+        S = sim.field("deviatoric_stress")
+        scatter(out / f"rings_eps{eps}.png", x, np.sqrt(1.5 * np.sum(S * S, axis=(1, 2))),
+                f"rings, artificial stress {eps}, t = 0.6 ms", "von Mises stress (Pa)")
+        res[f"eps={eps}"] = {
+            "particles": sim.n_particles, "steps": sim.step_count, "wall_s": wall,
+            "particle_steps_per_s": sim.n_particles * sim.step_count / wall,
+            "max_pair_separation_over_2h": worst / (2 * 7.5e-4),
+            "vcom": [float(np.sum(m[body == b] * v[body == b, 0]) / np.sum(m[body == b])) for b in (0, 1)],
+            "gap": float(x[body == 1, 0].min() - x[body == 0, 0].max()),
+            "energy_error": sim.diagnostics()["total_energy"] / e0 - 1, "kinetic_energy": ke}
+        print("rings", eps, {k: v for k, v in res[f"eps={eps}"].items() if k != "kinetic_energy"}, flush=True)
+    return res
+
+
+def case_taylor(out: Path) -> dict:
+    res = {}
+    for dx in (0.81e-3, 0.405e-3):
+        sim = Simulation.from_file(ROOT / "scenarios/taylor_bar.toml", device=DEVICE, overrides=[f"bodies.0.dx={dx}"])
+        t0 = time.perf_counter()
+        sim.advance_to(8e-5)
+        x = sim.field("position")
+        face = x[:, 2] < x[:, 2].min() + dx
+        r = {"particles": sim.n_particles, "steps": sim.step_count, "wall_s": time.perf_counter() - t0,
+             "length_mm": 1e3 * (x[:, 2].max() + 0.5 * dx),
+             "face_radius_mm": 1e3 * (np.hypot(x[face, 0], x[face, 1]).max() + 0.5 * dx),
+             "max_plastic_strain": float(sim.field("plastic_strain").max())}
+        sl = np.abs(x[:, 1]) < 0.6 * dx
+        scatter(out / f"taylor_dx{dx * 1e3:.3f}mm.png", x[sl][:, [0, 2]], sim.field("plastic_strain")[sl],
+                f"Taylor bar, dx = {dx * 1e3:.3f} mm, t = 80 us", "plastic strain")
+        res[f"dx={dx}"] = r
+        print("taylor", dx, r, flush=True)
+    return res
+
+
+def case_rod(out: Path) -> dict:
+    """Peak stress against strain rate, basalt m = 9, a finer rod (dx = 0.1 mm)."""
+    rates = [1e2, 3.162e2, 1e3, 3.162e3, 1e4]
+    peaks = []
+    for edot in rates:
+        tp = 1.5e-6 * (1e3 / edot) ** 0.75
+        g = f"[[{edot},0,0],[0,0,0],[0,0,0]]"
+        ov = [f"bodies.{i}.velocity.gradient={g}" for i in range(3)] + [
+            f"bodies.{i}.dx=1e-4" for i in range(3)] + [f"simulation.t_end={3 * tp}", f"simulation.dt_max={tp / 60}"]
+        sim = Simulation.from_file(ROOT / "scenarios/tensile_rod.toml", device=DEVICE, overrides=ov)
+        mid = np.abs(sim.field("position")[:, 0]) < 0.01
+        peak = 0.0
+        for t in np.linspace(3 * tp / 150, 3 * tp, 150):
+            sim.advance_to(t)
+            s = ((sim.field("deviatoric_stress")[:, 0, 0] - sim.field("pressure")) * (1 - sim.field("damage")))[mid]
+            peak = max(peak, float(s.mean()))
+        peaks.append(peak)
+        print("rod", edot, peak, sim.n_particles, flush=True)
+    slope = float(np.polyfit(np.log(rates), np.log(peaks), 1)[0])
+    return {"rates": rates, "peak_stress": peaks, "slope": slope, "expected": 3 / 12}
+
+
+def case_nakamura(out: Path) -> dict:
+    from sphwarp.fragments import find_fragments, plot_mass_distribution
+
+    sim = Simulation.from_file(ROOT / "scenarios/nakamura_fujiwara.toml", device=DEVICE)
+    t0 = time.perf_counter()
+    sim.advance_to(sim.scenario.simulation.t_end)
+    wall = time.perf_counter() - t0
+    target = sim.field("body_id") == 0
+    fr = find_fragments(sim)
+    plot_mass_distribution(fr, out / "nakamura_fujiwara_fragments.png")
+    fr.write_csv(out / "nakamura_fujiwara_fragments.csv")
+    x = sim.field("position")
+    sl = np.abs(x[:, 2]) < 5e-4
+    scatter(out / "nakamura_fujiwara_damage.png", x[sl], sim.field("damage")[sl], "Nakamura-Fujiwara, z = 0 slice",
+            "damage", 0, 1, "inferno")
+    m_target = float(sim.field("mass")[target].sum())
+    res = {"particles": sim.n_particles, "steps": sim.step_count, "wall_s": wall, "t_end": sim.time,
+           "fragments": fr.n_fragments, "largest_fraction_of_total": fr.largest_fraction,
+           "largest_mass_fraction_of_target": float(fr.mass[0] / m_target) if fr.n_fragments else 0.0,
+           "largest_speed": float(np.linalg.norm(fr.velocity[0])) if fr.n_fragments else None,
+           "mean_target_damage": float(sim.field("damage")[target].mean())}
+    print("nakamura", res, flush=True)
+    return res
+
+
+def case_bullet3d(out: Path) -> dict:
+    from sphwarp.fragments import find_fragments
+
+    sim = Simulation.from_file(ROOT / "scenarios/basalt_bullet_300_3d.toml", device=DEVICE,
+                               overrides=["bodies.0.dx=5e-4", "bodies.1.dx=5e-4"])
+    e0 = sim.diagnostics()["total_energy"]
+    t0 = time.perf_counter()
+    sim.advance_to(sim.scenario.simulation.t_end)
+    wall = time.perf_counter() - t0
+    fr = find_fragments(sim)
+    x = sim.field("position")
+    sl = np.abs(x[:, 2]) < 2.5e-4
+    scatter(out / "bullet3d_damage.png", x[sl], sim.field("damage")[sl], "3D basalt bullet, z = 0 slice", "damage",
+            0, 1, "inferno")
+    res = {"particles": sim.n_particles, "steps": sim.step_count, "wall_s": wall,
+           "energy_error": sim.diagnostics()["total_energy"] / e0 - 1, "fragments": fr.n_fragments,
+           "largest_fraction": fr.largest_fraction, "max_plastic_strain": float(sim.field("plastic_strain").max())}
+    print("bullet3d", res, flush=True)
+    return res
+
+
+CASES = {"rings": case_rings, "taylor": case_taylor, "rod": case_rod, "nakamura": case_nakamura,
+         "bullet3d": case_bullet3d}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--out", required=True)
+    p.add_argument("--cases", default=",".join(CASES))
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    wp.init()
+    results = {"device": wp.get_device(DEVICE).name, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
+    for name in args.cases.split(","):
+        t0 = time.perf_counter()
+        try:
+            results[name] = CASES[name](out)
+        except Exception as err:  # keep the other cases' numbers
+            results[name] = {"error": f"{type(err).__name__}: {err}"}
+            print(name, "failed:", err, flush=True)
+        results[name + "_total_s"] = time.perf_counter() - t0
+        (out / "gpu_cases.json").write_text(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

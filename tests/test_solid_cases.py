@@ -1,0 +1,79 @@
+"""Solid-mechanics verification runs: colliding rubber rings (Gray, Monaghan & Swift 2001) and
+the copper Taylor bar, coarsened to fit the CPU suite (REFERENCES.md cases 5 and 7). The
+oscillating plate needs ~10^5 steps and runs on the GPU (tests/test_gpu_cases.py)."""
+
+import numpy as np
+import pytest
+
+from sphwarp.simulation import Simulation
+
+
+def initial_neighbour_pairs(x, body, dx):
+    """Pairs of particles of the same body closer than 1.5 dx at the start."""
+    pairs = []
+    for b in np.unique(body):
+        idx = np.where(body == b)[0]
+        p = x[idx]
+        d = np.linalg.norm(p[:, None] - p[None], axis=2)
+        i, j = np.where((d < 1.5 * dx) & (d > 0))
+        pairs.append(np.stack([idx[i], idx[j]], 1))
+    return np.concatenate(pairs)
+
+
+def rings(artificial_stress, t_end, dx=1.5e-3):
+    sim = Simulation.from_file("scenarios/colliding_rings.toml", device="cpu",
+                               overrides=[f"bodies.0.dx={dx}", f"bodies.1.dx={dx}", f"simulation.t_end={t_end}",
+                                          f"sph.artificial_stress={artificial_stress}"])
+    x0, body, m = sim.field("position"), sim.field("body_id"), sim.field("mass")
+    pairs = initial_neighbour_pairs(x0, body, dx)
+    e0 = sim.diagnostics()["total_energy"]
+    worst = 0.0
+    for t in np.linspace(t_end / 6, t_end, 6):
+        sim.advance_to(t)
+        x = sim.field("position")
+        worst = max(worst, np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1).max())
+    v = sim.field("velocity")
+    vcom = [float(np.sum(m[body == b] * v[body == b, 0]) / np.sum(m[body == b])) for b in (0, 1)]
+    gap = float(x[body == 1, 0].min() - x[body == 0, 0].max())
+    h = 1.5 * dx
+    return {"max_pair_separation_over_2h": worst / (2 * h), "vcom": vcom, "gap": gap,
+            "energy_error": sim.diagnostics()["total_energy"] / e0 - 1.0, "dx": dx}
+
+
+def test_rings_with_artificial_stress_bounce_and_separate_intact():
+    """Intact: no pair of initially adjacent particles (< 1.5 dx) of a ring ever separates
+    beyond 2h (a crack or a clump would); bounce: each ring's centre-of-mass velocity has
+    reversed; separate: a gap has opened; total energy within 2 % (measured 4e-5)."""
+    r = rings(0.3, 3.6e-4)
+    assert r["max_pair_separation_over_2h"] < 1.0, r
+    assert r["vcom"][0] < -100.0 and r["vcom"][1] > 100.0, r  # started at +-237.9 m/s
+    assert r["gap"] > 2 * r["dx"], r
+    assert abs(r["energy_error"]) < 0.02, r
+
+
+def test_rings_without_artificial_stress_show_the_tensile_instability():
+    """Without it, particles clump and the rings fragment (Gray et al. 2001, fig. 6): initially
+    adjacent particles end up several smoothing lengths apart (measured 3.5 x 2h at 0.25 ms)."""
+    r = rings(0.0, 2.5e-4)
+    assert r["max_pair_separation_over_2h"] > 2.0, r
+
+
+def test_taylor_bar_mushrooms():
+    """Copper bar at 227 m/s on a rigid frictionless wall, coarse (L/dx = 40). The FE reference
+    is L = 21.4-21.5 mm and an impact-face radius of 7.0-7.1 mm; at this resolution sphwarp gets
+    22.9 mm and 5.9 mm (README verification table), so the bounds here are those numbers
+    +-4 % (a regression check); the wall does no work, so total energy is conserved to the
+    integrator's error."""
+    sim = Simulation.from_file("scenarios/taylor_bar.toml", device="cpu")
+    dx = sim.scenario.bodies[0].dx
+    e0 = sim.diagnostics()["total_energy"]
+    sim.advance_to(8.0e-5)
+    x = sim.field("position")
+    length = x[:, 2].max() + 0.5 * dx
+    face = x[:, 2] < x[:, 2].min() + dx
+    radius = np.hypot(x[face, 0], x[face, 1]).max() + 0.5 * dx
+    assert length == pytest.approx(22.9e-3, rel=0.04)
+    assert radius == pytest.approx(5.88e-3, rel=0.04)
+    assert sim.field("plastic_strain").max() > 1.0
+    assert abs(sim.diagnostics()["total_energy"] / e0 - 1.0) < 1e-3
+    assert sim.diagnostics()["kinetic_energy"] < 0.01 * e0  # the bar has come to rest
