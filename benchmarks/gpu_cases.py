@@ -24,19 +24,37 @@ from sphwarp.simulation import Simulation  # noqa: E402
 DEVICE = "cuda:0"
 
 
+#: Arrays for pictures, saved to OUT/fields.npz (the GPU machine has no matplotlib: plot them
+#: afterwards with ``python benchmarks/gpu_cases.py --plot OUT``).
+FIELDS: dict[str, np.ndarray] = {}
+
+
 def scatter(path, x, c, title, label, vmin=None, vmax=None, cmap="viridis"):
+    key = Path(path).stem
+    FIELDS[key + "__x"] = np.asarray(x[:, :2], dtype=np.float32)
+    FIELDS[key + "__c"] = np.asarray(c, dtype=np.float32)
+    FIELDS[key + "__meta"] = np.array([title, label, "" if vmin is None else str(vmin),
+                                       "" if vmax is None else str(vmax), cmap])
+
+
+def plot_fields(out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5))
-    sc = ax.scatter(x[:, 0], x[:, 1], c=c, s=0.5, vmin=vmin, vmax=vmax, cmap=cmap)
-    ax.set_aspect("equal")
-    ax.set_title(title)
-    fig.colorbar(sc, ax=ax, label=label)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    data = np.load(out / "fields.npz")
+    for key in sorted({k.split("__")[0] for k in data.files}):
+        x, c, meta = data[key + "__x"], data[key + "__c"], data[key + "__meta"]
+        title, label, vmin, vmax, cmap = [str(m) for m in meta]
+        fig, ax = plt.subplots(figsize=(8, 5))
+        sc = ax.scatter(x[:, 0], x[:, 1], c=c, s=0.5, cmap=cmap, vmin=float(vmin) if vmin else None,
+                        vmax=float(vmax) if vmax else None)
+        ax.set_aspect("equal")
+        ax.set_title(title)
+        fig.colorbar(sc, ax=ax, label=label)
+        fig.savefig(out / f"{key}.png", dpi=110)
+        plt.close(fig)
 
 
 def case_rings(out: Path) -> dict:
@@ -115,7 +133,7 @@ def case_rod(out: Path) -> dict:
 
 
 def case_nakamura(out: Path) -> dict:
-    from sphwarp.fragments import find_fragments, plot_mass_distribution
+    from sphwarp.fragments import find_fragments
 
     sim = Simulation.from_file(ROOT / "scenarios/nakamura_fujiwara.toml", device=DEVICE)
     t0 = time.perf_counter()
@@ -123,7 +141,6 @@ def case_nakamura(out: Path) -> dict:
     wall = time.perf_counter() - t0
     target = sim.field("body_id") == 0
     fr = find_fragments(sim)
-    plot_mass_distribution(fr, out / "nakamura_fujiwara_fragments.png")
     fr.write_csv(out / "nakamura_fujiwara_fragments.csv")
     x = sim.field("position")
     sl = np.abs(x[:, 2]) < 5e-4
@@ -168,8 +185,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--out", required=True)
     p.add_argument("--cases", default=",".join(CASES))
+    p.add_argument("--plot", action="store_true", help="only draw the PNGs of an earlier run's fields.npz")
     args = p.parse_args(argv)
     out = Path(args.out)
+    if args.plot:
+        plot_fields(out)
+        return 0
     out.mkdir(parents=True, exist_ok=True)
     wp.init()
     results = {"device": wp.get_device(DEVICE).name, "date": time.strftime("%Y-%m-%d %H:%M:%S")}
@@ -182,6 +203,7 @@ def main(argv=None) -> int:
             print(name, "failed:", err, flush=True)
         results[name + "_total_s"] = time.perf_counter() - t0
         (out / "gpu_cases.json").write_text(json.dumps(results, indent=1))
+        np.savez_compressed(out / "fields.npz", **FIELDS)
     return 0
 
 
