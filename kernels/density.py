@@ -65,8 +65,10 @@ def build(precision: str) -> SimpleNamespace:
                           h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane), corrected: int,
                           p: SPHParams,
                           # outputs
-                          grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real)):
-        """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [M_i^-1]  (1/s); drho/dt = -rho tr(L)."""
+                          grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+                          correction: wp.array(dtype=mat33)):
+        """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
+        with ``corrected``, B_i = M_i^-1 is also written to ``correction`` (for the momentum equation)."""
         tid = wp.tid()
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
@@ -75,32 +77,43 @@ def build(precision: str) -> SimpleNamespace:
         radius = Real(SUPPORT) * h_max[0]
         L = mat33()
         Mc = mat33()
-        for img in range(planes.shape[0] + 1):
-            P = wp.identity(n=3, dtype=Real)
-            q = xi
-            if img > 0:
-                P = B.reflection(planes[img - 1])
-                q = B.mirror_point(planes[img - 1], xi)
-            if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
+        for j in wp.hash_grid_query(grid, xi, radius):
+            if j != i:
+                hij = Real(0.5) * (hi + h[j])
+                rij = xi - x[j]
+                r = wp.length(rij)
+                if r < Real(SUPPORT) * hij and r > Real(0.0):
+                    gw = K.kernel_gradient(rij, r, hij, p)
+                    vol = mass[j] / rho[j]
+                    L += vol * wp.outer(v[j] - vi, gw)
+                    if corrected != 0:
+                        Mc -= vol * wp.outer(rij, gw)
+        for k in range(planes.shape[0]):
+            plane = planes[k]
+            if B.plane_distance(plane, xi) < radius:
+                P = B.reflection(plane)
+                q = B.mirror_point(plane, xi)
                 for j in wp.hash_grid_query(grid, q, radius):
-                    if j != i or img > 0:
-                        hij = Real(0.5) * (hi + h[j])
-                        # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
-                        rij = P @ (q - x[j])
-                        r = wp.length(rij)
-                        if r < Real(SUPPORT) * hij and r > Real(0.0):
-                            gw = K.kernel_gradient(rij, r, hij, p)
-                            vol = mass[j] / rho[j]
-                            L += vol * wp.outer(P @ v[j] - vi, gw)
+                    hij = Real(0.5) * (hi + h[j])
+                    # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
+                    rij = P @ (q - x[j])
+                    r = wp.length(rij)
+                    if r < Real(SUPPORT) * hij and r > Real(0.0):
+                        gw = K.kernel_gradient(rij, r, hij, p)
+                        vol = mass[j] / rho[j]
+                        L += vol * wp.outer(P @ v[j] - vi, gw)
+                        if corrected != 0:
                             Mc -= vol * wp.outer(rij, gw)
         if corrected != 0:
             if p.dimension < 3:
                 Mc[2, 2] = Real(1.0)
             if p.dimension < 2:
                 Mc[1, 1] = Real(1.0)
-            det = wp.determinant(Mc)
-            if wp.abs(det) > Real(1.0e-3):
-                L = L @ wp.inverse(Mc)
+            Binv = wp.identity(n=3, dtype=Real)
+            if wp.abs(wp.determinant(Mc)) > Real(1.0e-3):
+                Binv = wp.inverse(Mc)
+            L = L @ Binv
+            correction[i] = Binv
         grad_v[i] = L
         drho_dt[i] = -rho[i] * wp.trace(L)
 

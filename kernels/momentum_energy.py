@@ -14,6 +14,15 @@ Artificial viscosity (Monaghan 1992, eq. 4.1): for v_ij . r_ij < 0,
     mu_ij = h_ij v_ij . r_ij / (r_ij^2 + eta^2 h_ij^2),
     Pi_ij = (-alpha cbar_ij mu_ij + beta mu_ij^2) / rhobar_ij,  and 0 otherwise.
 
+With the kernel-gradient correction (Bonet & Lok 1999, eq. 36; Randles & Libersky 1996), the
+stress term uses the corrected gradients G_ij = B_i grad_i W_ij and B_j grad_i W_ij, with B the
+inverse of the moment matrix of kernels/density.py: dv_i/dt = sum_j m_j (sigma_i/rho_i^2 B_i +
+sigma_j/rho_j^2 B_j) grad_i W_ij + (viscosity, artificial stress); the pair terms stay
+antisymmetric (momentum to round-off) and the energy equation becomes
+de_i/dt = -sum_j m_j v_ij . (sigma_i/rho_i^2 B_i grad_i W_ij) - (viscous and artificial-stress work)/2,
+which keeps d/dt sum m (v^2/2 + e) = 0. It makes the stress divergence first-order consistent,
+also at free surfaces, where the plain form makes bending too soft.
+
 Artificial stress (kernels/strength.py; Monaghan 2000) adds f_ij^n (R_i + R_j) to A_ij, with
 f_ij = W(r_ij)/W(dp_ij); boundary images (kernels/boundary.py) take part as neighbours, and
 walls with friction add the Coulomb term of kernels/boundary.py.
@@ -72,6 +81,25 @@ def build(precision: str) -> SimpleNamespace:
             pr = (Real(1.0) - d) * pr
         stress[i] = (Real(1.0) - d) * deviatoric_stress[i] - pr * wp.identity(n=3, dtype=Real)
 
+    @wp.func(module=M)
+    def pair_terms(rij: vec3, r: Real, hij: Real, vij: vec3, si: mat33, sj: mat33, Bi: mat33, Bj: mat33,
+                   corrected: int, ci: Real, cj: Real, rhoi: Real, rhoj: Real, art: mat33, p: SPHParams):
+        """Force per unit m_j on i (m/s^2 per kg), its energy term (W/kg per kg) and |mu_ij|.
+        ``sj`` is sigma_j / rho_j^2 and ``art`` the artificial-stress tensor of the pair."""
+        gw = K.kernel_gradient(rij, r, hij, p)
+        av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + cj), Real(0.5) * (rhoi + rhoj), p)
+        fc = art @ gw - av[0] * gw
+        de = Real(0.0)
+        fs = vec3()
+        if corrected != 0:
+            gi = Bi @ gw
+            fs = si @ gi + sj @ (Bj @ gw)
+            de = -wp.dot(vij, si @ gi) - Real(0.5) * wp.dot(vij, fc)
+        else:
+            fs = (si + sj) @ gw
+            de = -Real(0.5) * wp.dot(vij, fs + fc)
+        return fs + fc, de, av[1]
+
     @wp.kernel(module=M)
     def momentum_energy(grid: wp.uint64, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
                         mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
@@ -79,7 +107,8 @@ def build(precision: str) -> SimpleNamespace:
                         stress: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
                         materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
                         art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real), art_n: Real,
-                        use_art_stress: int, dt: wp.array(dtype=wp.float64), p: SPHParams,
+                        use_art_stress: int, correction: wp.array(dtype=mat33), corrected: int,
+                        dt: wp.array(dtype=wp.float64), p: SPHParams,
                         # outputs
                         accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
                         dt_signal: wp.array(dtype=Real)):
@@ -92,43 +121,65 @@ def build(precision: str) -> SimpleNamespace:
         rhoi = rho[i]
         ci = sound_speed[i]
         si = stress[i] / (rhoi * rhoi)
-        Ri = art_stress[i]
+        Ri = mat33()
+        if use_art_stress != 0:
+            Ri = art_stress[i]
+        Bi = wp.identity(n=3, dtype=Real)
+        if corrected != 0:
+            Bi = correction[i]
         radius = Real(SUPPORT) * h_max[0]
         a = vec3()
-        a_friction = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
-        for img in range(planes.shape[0] + 1):
-            P = wp.identity(n=3, dtype=Real)
-            q = xi
-            if img > 0:
-                P = B.reflection(planes[img - 1])
-                q = B.mirror_point(planes[img - 1], xi)
-            if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
+        # the particles themselves (no transformation)
+        for j in wp.hash_grid_query(grid, xi, radius):
+            if j != i:
+                hij = Real(0.5) * (hi + h[j])
+                rij = xi - x[j]
+                r = wp.length(rij)
+                if r < Real(SUPPORT) * hij and r > Real(0.0):
+                    rhoj = rho[j]
+                    art = mat33()
+                    if use_art_stress != 0:
+                        f = K.kernel_w(r, hij, p) / K.kernel_w(Real(0.5) * (spacing[i] + spacing[j]), hij, p)
+                        art = wp.pow(f, art_n) * (Ri + art_stress[j])
+                    Bj = Bi
+                    if corrected != 0:
+                        Bj = correction[j]
+                    force, de_j, mu = pair_terms(rij, r, hij, vi - v[j], si, stress[j] / (rhoj * rhoj), Bi, Bj,
+                                                 corrected, ci, sound_speed[j], rhoi, rhoj, art, p)
+                    a += mass[j] * force
+                    de += mass[j] * de_j
+                    mu_max = wp.max(mu_max, mu)
+        # mirror images across boundary planes (kernels/boundary.py)
+        a_friction = vec3()
+        for k in range(planes.shape[0]):
+            plane = planes[k]
+            if B.plane_distance(plane, xi) < radius:
+                P = B.reflection(plane)
+                q = B.mirror_point(plane, xi)
                 a_img = vec3()
                 for j in wp.hash_grid_query(grid, q, radius):
-                    if j != i or img > 0:
-                        hij = Real(0.5) * (hi + h[j])
-                        rij = P @ (q - x[j])  # x_i - image(x_j)
-                        r = wp.length(rij)
-                        if r < Real(SUPPORT) * hij and r > Real(0.0):
-                            gw = K.kernel_gradient(rij, r, hij, p)
-                            vij = vi - P @ v[j]
-                            rhoj = rho[j]
-                            av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + sound_speed[j]),
-                                                      Real(0.5) * (rhoi + rhoj), p)
-                            mu_max = wp.max(mu_max, av[1])
-                            A = si + P @ stress[j] @ P / (rhoj * rhoj) - av[0] * wp.identity(n=3, dtype=Real)
-                            if use_art_stress != 0:
-                                dp = Real(0.5) * (spacing[i] + spacing[j])
-                                f = K.kernel_w(r, hij, p) / K.kernel_w(dp, hij, p)
-                                A += wp.pow(f, art_n) * (Ri + P @ art_stress[j] @ P)
-                            force = mass[j] * (A @ gw)
-                            a_img += force
-                            de -= Real(0.5) * wp.dot(vij, force)
+                    hij = Real(0.5) * (hi + h[j])
+                    rij = P @ (q - x[j])  # x_i - image(x_j)
+                    r = wp.length(rij)
+                    if r < Real(SUPPORT) * hij and r > Real(0.0):
+                        rhoj = rho[j]
+                        art = mat33()
+                        if use_art_stress != 0:
+                            f = K.kernel_w(r, hij, p) / K.kernel_w(Real(0.5) * (spacing[i] + spacing[j]), hij, p)
+                            art = wp.pow(f, art_n) * (Ri + P @ art_stress[j] @ P)
+                        Bj = Bi
+                        if corrected != 0:
+                            Bj = P @ correction[j] @ P
+                        force, de_j, mu = pair_terms(rij, r, hij, vi - P @ v[j], si,
+                                                     P @ stress[j] @ P / (rhoj * rhoj), Bi, Bj, corrected, ci,
+                                                     sound_speed[j], rhoi, rhoj, art, p)
+                        a_img += mass[j] * force
+                        de += mass[j] * de_j
+                        mu_max = wp.max(mu_max, mu)
                 a += a_img
-                if img > 0:
-                    a_friction += B.wall_friction(vi, a_img, planes[img - 1], Real(dt[0]))
+                a_friction += B.wall_friction(vi, a_img, plane, Real(dt[0]))
         a += a_friction
         accel[i] = a
         de_dt[i] = de

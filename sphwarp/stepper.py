@@ -89,6 +89,7 @@ class Stepper:
         self.S_pred = wp.zeros(n, dtype=T.mat33, device=self.device)
         self.stress = wp.zeros(n, dtype=T.mat33, device=self.device)
         self.art_stress = wp.zeros(n, dtype=T.mat33, device=self.device)
+        self.correction = wp.zeros(n, dtype=T.mat33, device=self.device)  # B_i (gradient_correction)
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
 
     # -- the physics, one launch per function ------------------------------------------------
@@ -115,7 +116,7 @@ class Stepper:
         wp.launch(self.k_density.velocity_gradient, dim=self.n,
                   inputs=[self.grid.id, x, v, self.model.mass, rho, h, self.h_max, self.model.planes,
                           int(self.config.gradient_correction), self.params],
-                  outputs=[out.velocity_gradient, out.density_rate], device=self.device)
+                  outputs=[out.velocity_gradient, out.density_rate, self.correction], device=self.device)
 
     def eval_stress_rate(self, velocity_gradient, deviatoric_stress, out: State) -> None:
         m = self.model
@@ -161,7 +162,8 @@ class Stepper:
                   inputs=[self.grid.id, x, v, m.mass, rho, h, self.h_max, sound_speed, self.stress,
                           m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
                           self.T.Real(self.config.artificial_stress_exponent),
-                          int(self.config.artificial_stress > 0.0), clock.dt, self.params],
+                          int(self.config.artificial_stress > 0.0), self.correction,
+                          int(self.config.gradient_correction), clock.dt, self.params],
                   outputs=[out.acceleration, out.energy_rate, clock.dt_signal], device=self.device)
 
     def choose_dt(self, clock: Clock) -> None:

@@ -545,3 +545,44 @@ def test_dt_force_criterion(rng, dimension, precision, device, launch):
     assert dt == pytest.approx(ref["dt"], rel=TOL[precision], abs=0.0)
     assert_close(accel, ref["accel"], precision, "accel")
     assert np.all(de == 0.0)  # at rest: no work
+
+
+def test_corrected_momentum_energy(rng, dimension, precision, device, launch):
+    """With the kernel-gradient correction (kernels/momentum_energy.py docstring):
+    a_i = sum_j m_j [(s_i B_i + s_j B_j) - Pi_ij] grad_i W_ij, s = sigma/rho^2,
+    de_i = -sum_j m_j v_ij . (s_i B_i grad_i W_ij) + 1/2 sum_j m_j Pi_ij v_ij . grad_i W_ij;
+    momentum and total energy still conserved to round-off."""
+    s = System(rng, dimension, precision, device)
+    sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
+    Bm = np.tile(np.eye(3), (s.n, 1, 1))
+    d = dimension
+    Bm[:, :d, :d] += 0.2 * rng.uniform(-1, 1, size=(s.n, d, d))
+    Bm = Bm.astype(s.T.np_dtype).astype(np.float64)
+    T = s.T
+    g, x = s.grid()
+    accel, de = s.out("vector"), s.out("scalar")
+    dt_signal = wp.array([1e30], dtype=T.Real, device=s.device)
+    launch(momentum_kernels.build(s.precision).momentum_energy, s.n, s.device, grid=g.id, x=x, v=s.arr("v"),
+           mass=s.arr("mass"), rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(), sound_speed=s.arr("c"),
+           stress=wp.array(sigma.astype(T.np_dtype), dtype=T.mat33, device=s.device),
+           material_id=wp.array(s.material_id, device=s.device),
+           materials=material_array(s.material_names, s.precision, s.device),
+           correction=wp.array(Bm.astype(T.np_dtype), dtype=T.mat33, device=s.device), corrected=1,
+           p=sph_params(s.precision, s.d, "cubic_spline"), accel=accel, de_dt=de, dt_signal=dt_signal)
+    accel, de = accel.numpy().astype(np.float64), de.numpy().astype(np.float64)
+    ref = np_momentum_energy(s, np.zeros_like(sigma))  # viscosity part only (and the pairs)
+    pr = s.pairs("cubic_spline")
+    grad = pr["grad"]
+    s_rho2 = sigma / s.rho[:, None, None] ** 2
+    Fi = np.einsum("iab,ibc,ijc->ija", s_rho2, Bm, grad)  # s_i B_i grad
+    Fj = np.einsum("jab,jbc,ijc->ija", s_rho2, Bm, grad)  # s_j B_j grad_i W_ij
+    vij = s.v[:, None, :] - s.v[None, :, :]
+    want_a = ref["accel"] + np.einsum("j,ija->ia", s.mass, Fi + Fj)
+    want_de = ref["de"] - np.einsum("j,ija,ija->i", s.mass, vij, Fi)
+    assert_close(accel, want_a, precision, "corrected accel")
+    assert_close(de, want_de, precision, "corrected de/dt")
+    tol = {"float64": 1e-12, "float32": 1e-5}[precision]
+    mag = np.einsum("i,j,ij->", s.mass, s.mass, np.linalg.norm(Fi + Fj, axis=2) + np.linalg.norm(ref["F"], axis=2))
+    assert np.max(np.abs(np.einsum("i,ia->a", s.mass, accel))) <= tol * mag
+    vmax = np.max(np.linalg.norm(s.v, axis=1))
+    assert abs(np.sum(s.mass * (np.einsum("ia,ia->i", s.v, accel) + de))) <= tol * 2 * vmax * mag
