@@ -1,7 +1,8 @@
-"""Command line: ``python -m sphwarp run|validate|info ...`` — a thin layer over sphwarp.simulation.
+"""Command line: ``python -m sphwarp run|validate|resume|info ...`` — a thin layer over sphwarp.simulation.
 
-Exit status: 0 on success, 2 for bad input (scenario, options, output folder), 3 when a run
-stops unstable, 130 when interrupted.
+Exit status: 0 on success, 2 for bad input (scenario, options, output folder, checkpoint; a
+failed write such as a full disk), 3 when a run stops unstable (the watchdog's diagnosis), 130
+when interrupted (SIGINT/SIGTERM: a checkpoint is written first; ``resume`` continues).
 """
 
 from __future__ import annotations
@@ -32,12 +33,15 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--progress", dest="progress", action="store_true", default=None,
                      help="show the progress bar even when not on a terminal")
     run.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    _add_viewer_arguments(run)
 
     val = sub.add_parser("validate", help="check a scenario and print it resolved")
     val.add_argument("scenario")
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
 
     sub.add_parser("info", help="versions and devices")
+    _add_resume_command(sub)
+    _add_export_plot_commands(sub)
     return p
 
 
@@ -88,17 +92,101 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / scenario.simulation.name
     check_output_folder(out, args.overwrite)  # before any work is done
     t0 = time.perf_counter()
-    sim = Simulation(scenario, device=args.device)
+    sim = _new_simulation(scenario, args.device)
     n = sim.n_particles
     mem = n * _bytes_per_particle(sim) / 2**20
     print(f"sphwarp: {scenario.simulation.name}: {n} particles, {sim.dimension}D, {sim.precision}, "
           f"device {sim.device.alias}, about {mem:.1f} MiB of particle data, output {out}", file=sys.stderr)
-    sim.run(out_dir=out, progress=args.progress, overwrite=args.overwrite)
+    observers = _run_observers(args, scenario, out)
+    sim.run(out_dir=out, progress=args.progress, overwrite=args.overwrite, observers=observers, interrupt=True)
     wall = time.perf_counter() - t0
     d = sim.diagnostics()
     print(f"sphwarp: done: t = {d['time']:.6g} s in {d['step']} steps, {wall:.1f} s wall; "
           f"total energy {d['total_energy']:.6g} J; output in {out}", file=sys.stderr)
+    _serve_viewer(observers)
     return 0
+
+
+# -- resume, warnings, interruption ---------------------------------------------------------------
+def _add_resume_command(sub) -> None:
+    res = sub.add_parser("resume", help="continue a run from the checkpoint in its output folder",
+                         description="Continue the run in RUN_DIR from RUN_DIR/checkpoint.h5 (written every "
+                                     "simulation.checkpoint_interval or checkpoint_wall_interval, on Ctrl-C or "
+                                     "SIGTERM, and at the end). Snapshots and diagnostics go on without gaps or "
+                                     "duplicates; on the same device the result is bit-identical to an "
+                                     "uninterrupted run.")
+    res.add_argument("run_dir", help="output folder of the run")
+    res.add_argument("--device", default=None, help="cpu, cuda or cuda:N (default: CUDA when present, else CPU)")
+    res.add_argument("--progress", dest="progress", action="store_true", default=None,
+                     help="show the progress bar even when not on a terminal")
+    res.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+
+
+def _new_simulation(scenario, device):
+    """A Simulation; its warnings (bodies overlapping at the start) printed as one line each."""
+    import warnings
+
+    from sphwarp.simulation import OverlapWarning, Simulation
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", OverlapWarning)
+        sim = Simulation(scenario, device=device)
+    for w in caught:
+        if issubclass(w.category, OverlapWarning):
+            print(f"warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return sim
+
+
+def cmd_resume(args) -> int:
+    from sphwarp.checkpoint import CHECKPOINT_NAME, CheckpointError
+    from sphwarp.output.folder import OutputFolderError
+    from sphwarp.simulation import Simulation
+
+    run_dir = Path(args.run_dir)
+    path = run_dir / CHECKPOINT_NAME
+    if not run_dir.is_dir():
+        raise OutputFolderError(f"no run folder {run_dir}")
+    if not path.is_file():
+        raise CheckpointError(f"{run_dir} holds no checkpoint ({CHECKPOINT_NAME}); a run writes one every "
+                              "simulation.checkpoint_interval (simulated) or checkpoint_wall_interval (wall) "
+                              "seconds, on Ctrl-C or SIGTERM, and at the end. Start it again with: "
+                              f"python -m sphwarp run {run_dir / 'scenario.toml'} --out {run_dir} --overwrite")
+    t0 = time.perf_counter()
+    sim = Simulation.from_checkpoint(path, device=args.device)
+    info = getattr(sim, "_checkpoint_info", {})
+    name = sim.scenario.simulation.name
+    if sim._run_state.get("complete"):
+        print(f"sphwarp: {name}: the run in {run_dir} is complete (t = {sim.time:.6g} s, step {sim.step_count}); "
+              "nothing to resume", file=sys.stderr)
+        return 0
+    written_on = str(info.get("device", sim.device.alias))
+    if written_on.split(":")[0] != str(sim.device.alias).split(":")[0]:
+        print(f"warning: the checkpoint was written on {written_on}, resuming on {sim.device.alias}: the "
+              "continuation is not bit-identical to an uninterrupted run", file=sys.stderr)
+    print(f"sphwarp: {name}: resuming in {run_dir} at t = {sim.time:.6g} s, step {sim.step_count} "
+          f"({sim.n_particles} particles, device {sim.device.alias})", file=sys.stderr)
+    sim.run(out_dir=run_dir, progress=args.progress, resume=True, interrupt=True)
+    d = sim.diagnostics()
+    print(f"sphwarp: done: t = {d['time']:.6g} s in {d['step']} steps, {time.perf_counter() - t0:.1f} s wall "
+          f"since the resume; total energy {d['total_energy']:.6g} J; output in {run_dir}", file=sys.stderr)
+    return 0
+
+
+def _sigterm_as_interrupt():
+    """Until a run installs its own handlers (Simulation.run(interrupt=True): a checkpoint, then
+    exit 130), SIGTERM stops like Ctrl-C does. Returns the previous handler (None off the main thread)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def _bytes_per_particle(sim) -> int:
@@ -106,22 +194,174 @@ def _bytes_per_particle(sim) -> int:
     return sum(a.capacity for a in arrays) // max(sim.n_particles, 1)
 
 
-def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    from sphwarp.output.folder import OutputFolderError
-    from sphwarp.scenario import ScenarioError
-    from sphwarp.simulation import SimulationError
+# -- viewer, wall-time estimate, export and plot ----------------------------------------------------
+#: Choices of --viewer and --color-by: sphwarp.output.viewer.MODES and COLOR_FIELDS (kept literal here
+#: so that parsing the command line imports neither rerun nor warp).
+VIEWER_MODES = ("spawn", "web", "rrd", "none")
+COLOR_BY = ("damage", "pressure", "velocity", "von_mises", "material", "density", "internal_energy",
+            "plastic_strain")
+
+
+def _add_viewer_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--viewer", choices=VIEWER_MODES, default="none",
+                   help="rerun viewer: spawn (native window), web (serve on localhost, print the address), "
+                        "rrd (record OUT/run.rrd; view with: rerun OUT/run.rrd), none (default)")
+    p.add_argument("--color-by", choices=["auto", *COLOR_BY], default="auto",
+                   help="field that colours the particles in the viewer (default: damage when a material "
+                        "can fracture, else von_mises when one has strength, else pressure)")
+    p.add_argument("--viewer-every", type=int, default=None, metavar="N",
+                   help="a viewer frame every N steps (default: every output time and every t_end/100)")
+    p.add_argument("--viewer-port", type=int, default=None, metavar="PORT",
+                   help="port of the web viewer (default: a free one; its data server takes another)")
+
+
+def _run_observers(args, scenario, out: Path) -> list:
+    """The observers of a run: the wall-time estimate, and the rerun viewer when asked for."""
+    observers = [_WallTimeEstimate()]
+    mode = getattr(args, "viewer", "none")
+    if getattr(args, "overwrite", False) and (out / "run.rrd").is_file():
+        (out / "run.rrd").unlink()  # an earlier run's recording, not this run's
+    if mode != "none":
+        from sphwarp.output.viewer import RerunViewer
+
+        observers.append(RerunViewer(mode, path=out / "run.rrd", color_by=args.color_by,
+                                     every_steps=args.viewer_every, web_port=args.viewer_port))
+    return observers
+
+
+def _serve_viewer(observers) -> None:
+    for o in observers:
+        if hasattr(o, "serve_until_interrupted"):
+            o.serve_until_interrupted()
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s" if seconds >= 10 else f"{seconds:.1f} s"
+    if seconds < 5400:
+        return f"{seconds // 60:.0f} min {seconds % 60:.0f} s"
+    return f"{seconds // 3600:.0f} h {seconds % 3600 / 60:.0f} min"
+
+
+class _WallTimeEstimate:
+    """Prints once, after the first steps, the wall time the whole run should take.
+
+    The first chunk of steps (which may still compile kernels) is the reference; the estimate
+    extrapolates the wall time per simulated second measured since then to t_end."""
+
+    def __init__(self, min_chunks: int = 3, min_wall: float = 0.5, max_chunks: int = 20):
+        self.min_chunks, self.min_wall, self.max_chunks = min_chunks, min_wall, max_chunks
+        self.estimate: float | None = None  #: the printed estimate of the total wall time, s
+
+    def on_start(self, sim) -> None:
+        self._t0 = time.perf_counter()
+        self._ref = None
+        self._chunks = 0
+        self._t_end = sim.scenario.simulation.t_end
+
+    def on_chunk(self, sim, clock: dict, diagnostics) -> None:
+        now = time.perf_counter()
+        if self.estimate is not None:
+            return
+        if self._ref is None:
+            self._ref = (now, clock["time"], clock["step"])
+            return
+        self._chunks += 1
+        wall, simulated = now - self._ref[0], clock["time"] - self._ref[1]
+        if simulated <= 0 or not (self._chunks >= self.max_chunks or
+                                  (self._chunks >= self.min_chunks and wall >= self.min_wall)):
+            return
+        left = max(self._t_end - clock["time"], 0.0) * wall / simulated
+        self.estimate = now - self._t0 + left
+        rate = (clock["step"] - self._ref[2]) / wall
+        from tqdm import tqdm
+
+        tqdm.write(f"sphwarp: estimated wall time about {_duration(self.estimate)} "
+                   f"({_duration(left)} to go, {rate:.3g} steps/s, dt = {clock['dt_cfl']:.3g} s)", file=sys.stderr)
+
+    def on_output(self, sim) -> None: ...
+
+    def on_end(self, sim) -> None: ...
+
+
+def _add_export_plot_commands(sub) -> None:
+    exp = sub.add_parser("export", help="write a run's snapshots as VTU (+ .pvd index) or CSV files")
+    exp.add_argument("run_dir", help="output folder of a run")
+    exp.add_argument("--format", choices=("vtu", "csv"), default="vtu", help="vtu (meshio, one file per step + "
+                     "particles.pvd) or csv (one file per step + steps.csv)")
+    exp.add_argument("--out", default=None, help="folder for the files (default: RUN_DIR/export)")
+
+    plot = sub.add_parser("plot", help="PNG plots of a run: particles coloured by a field, energy history, "
+                                       "fragment masses")
+    plot.add_argument("run_dir", help="output folder of a run")
+    plot.add_argument("--field", default="auto", help="colour field: damage, pressure, velocity, von_mises, "
+                      "material, or any snapshot field (default: as the viewer chooses)")
+    plot.add_argument("--times", default=None, metavar="T1,T2,...",
+                      help="simulated times in s to show, nearest snapshots (default: 4 evenly over the run)")
+    plot.add_argument("--out", default=None, help="folder for the PNGs (default: RUN_DIR/plots)")
+
+
+def cmd_export(args) -> int:
+    from sphwarp.output.export import ExportError, export_run
 
     try:
-        return {"run": cmd_run, "validate": cmd_validate, "info": cmd_info}[args.command](args)
+        files = export_run(args.run_dir, args.format, out_dir=args.out)
+    except (ExportError, OSError) as err:
+        return _fail(str(err), EXIT_INPUT)
+    print(f"sphwarp: exported {len(files) - 1} snapshots as {args.format.upper()} to {files[-1].parent} "
+          f"(index {files[-1].name})", file=sys.stderr)
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from sphwarp.output.export import ExportError
+    from sphwarp.plotting import plot_run
+
+    try:
+        times = None if args.times is None else [float(t) for t in args.times.split(",") if t.strip()]
+    except ValueError:
+        return _fail(f"--times takes comma-separated numbers in s, got {args.times!r}", EXIT_INPUT)
+    try:
+        files = plot_run(args.run_dir, field=args.field, times=times, out_dir=args.out)
+    except (ExportError, OSError) as err:  # PlotError is an ExportError
+        return _fail(str(err), EXIT_INPUT)
+    for f in files:
+        print(f)
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from sphwarp.checkpoint import CheckpointError
+    from sphwarp.output.folder import OutputFolderError, quiet_h5py_teardown
+    from sphwarp.scenario import ScenarioError
+    from sphwarp.simulation import RunInterrupted, SimulationError
+
+    previous = _sigterm_as_interrupt() if args.command in ("run", "resume") else None
+    quiet = quiet_h5py_teardown().__enter__()
+    try:
+        return {"run": cmd_run, "validate": cmd_validate, "info": cmd_info, "export": cmd_export,
+                "plot": cmd_plot, "resume": cmd_resume}[args.command](args)
     except ScenarioError as err:
         return _fail(str(err), EXIT_INPUT)
     except OutputFolderError as err:
         return _fail(str(err), EXIT_INPUT)
+    except CheckpointError as err:
+        return _fail(str(err), EXIT_INPUT)
     except SimulationError as err:
         return _fail(f"the run stopped: {err}", EXIT_UNSTABLE)
+    except RunInterrupted as err:
+        print(f"sphwarp: {err}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except KeyboardInterrupt:
-        return _fail("interrupted", EXIT_INTERRUPTED)
+        return _fail("interrupted (no checkpoint written by this signal; an earlier one, if any, is kept)",
+                     EXIT_INTERRUPTED)
+    finally:
+        quiet.__exit__()
+        if previous is not None:
+            import signal
+
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

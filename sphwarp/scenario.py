@@ -116,13 +116,13 @@ class SimulationConfig(_Model):
     dt_initial: float | None = F(None, "s", "first time step (default: from the CFL condition)", gt=0)
     dt_max: float | None = F(None, "s", "largest time step (default: no limit besides CFL and damage)", gt=0)
     name: str = F("scenario", "-", "run name (default: the file stem)")
-    checkpoint_interval: float | None = F(None, "s", "simulated time between checkpoints (default: only at the "
-                                          "end and on interrupt)", gt=0)
+    checkpoint_interval: float | None = F(None, "s", "simulated time between checkpoints, besides one at the end "
+                                          "and one on Ctrl-C/SIGTERM (default t_end: only those)", gt=0)
     checkpoint_wall_interval: float = F(600.0, "s", "wall-clock time between checkpoints", gt=0)
     watchdog_interval: int | None = F(None, "steps", "steps between NaN/domain/neighbour checks (default: "
                                       "diagnostics_interval)", ge=1)
-    dt_floor: float | None = F(None, "s", "stop when the CFL time step falls below this (default: 1e-6 "
-                               "times the first time step)", gt=0)
+    dt_floor_ratio: float = F(1e-6, "-", "stop when the CFL time step falls below this fraction of the first "
+                              "time step", gt=0, lt=1)
     domain_factor: float = F(10.0, "-", "stop when a particle leaves the initial bounding box enlarged by "
                              "this many times its size on every side", gt=0)
 
@@ -130,16 +130,16 @@ class SimulationConfig(_Model):
     def _resolve(self) -> SimulationConfig:
         if self.output_interval is None:
             self.output_interval = self.t_end / 10.0
+        if self.checkpoint_interval is None:
+            self.checkpoint_interval = self.t_end
+        if self.watchdog_interval is None:
+            self.watchdog_interval = self.diagnostics_interval
         problems = []
         if self.output_interval > self.t_end:
             problems.append(("output_interval", f"output_interval ({self.output_interval}) exceeds t_end ({self.t_end})"))
         if self.dt_initial is not None and self.dt_initial > self.output_interval:
             problems.append(("dt_initial", f"dt_initial ({self.dt_initial}) exceeds output_interval "
                                            f"({self.output_interval})"))
-        if self.dt_floor is not None and self.dt_floor >= self.t_end:
-            problems.append(("dt_floor", f"dt_floor ({self.dt_floor}) must be below t_end ({self.t_end})"))
-        if self.dt_floor is not None and self.dt_initial is not None and self.dt_floor >= self.dt_initial:
-            problems.append(("dt_floor", f"dt_floor ({self.dt_floor}) must be below dt_initial ({self.dt_initial})"))
         if problems:
             _fail(*problems)
         return self
@@ -502,12 +502,14 @@ class Scenario(_Model):
         for n in self.material_names():
             if n not in resolved:
                 resolved[n] = library_material(n)
-        gas = [(f"bodies.{i}.internal_energy", f"body {b.name!r} is an ideal gas ({b.material}) at zero internal "
-                "energy: it has no pressure and no sound speed; give internal_energy > 0")
-               for i, b in enumerate(self.bodies) if resolved[b.material].eos == "ideal_gas" and b.internal_energy <= 0]
-        if gas:
-            _fail(*gas)
-        self.materials = {n: MaterialConfig(**m.as_dict()) for n, m in resolved.items()}
+        materials = {}
+        for n, m in resolved.items():
+            try:
+                materials[n] = MaterialConfig(**m.as_dict())
+            except ValidationError as err:  # derived parameters out of range (e.g. nu = 0.5 from G ~ 0)
+                _fail(*((f"materials.{n}.{'.'.join(map(str, e['loc']))}".rstrip("."),
+                         f"derived value out of range: {e['msg'].removeprefix('Value error, ')}") for e in err.errors()))
+        self.materials = materials
         return self
 
     @property

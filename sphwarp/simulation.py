@@ -419,7 +419,8 @@ class Simulation:
         if flag is not None and flag.signal is not None:
             raise RunInterrupted(flag.signal, self.time, self.step_count, None, None)
         if resume:
-            folder = OutputFolder.open_resume(out_dir, snapshots=rs["snapshots"], diagnostics_rows=rs["diagnostics_rows"])
+            folder = OutputFolder.open_resume(out_dir, snapshots=rs["snapshots"],
+                                              diagnostics_rows=rs["diagnostics_rows"])
         else:
             folder = OutputFolder.create(out_dir, self.scenario, overwrite=overwrite) if out_dir is not None else None
         self._run_state = rs
@@ -454,7 +455,8 @@ class Simulation:
             self._watchdog(c, force=True)  # never a checkpoint of a bad state
             folder.sync()  # snapshots and diagnostics on disk before the checkpoint that counts them
             if cfg.checkpoint_interval is not None:
-                rs["next_checkpoint_time"] = (math.floor(c["time"] / cfg.checkpoint_interval) + 1) * cfg.checkpoint_interval
+                every = cfg.checkpoint_interval
+                rs["next_checkpoint_time"] = (math.floor(c["time"] / every) + 1) * every
             rs["last_checkpoint"] = {"time": c["time"], "step": c["step"]}
             path = self.save_checkpoint(folder.path / CHECKPOINT_NAME)
             last_wall = _time.monotonic()
@@ -473,9 +475,9 @@ class Simulation:
                 o.on_chunk(self, c, d)
             stop_if_asked(c)
             nxt = rs.get("next_checkpoint_time")
-            if folder is not None and (_time.monotonic() - last_wall >= cfg.checkpoint_wall_interval
-                                       or nxt is not None and c["time"] >= nxt):
-                checkpoint()
+            wall_due = _time.monotonic() - last_wall >= cfg.checkpoint_wall_interval
+            if folder is not None and c["time"] < cfg.t_end and (wall_due or nxt is not None and c["time"] >= nxt):
+                checkpoint()  # (the end has its own)
 
         try:
             try:
