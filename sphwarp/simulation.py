@@ -365,6 +365,13 @@ class Simulation:
             out[n] = (getattr(self.state, n) if n in STATE_FIELDS else getattr(self.model, n)).numpy().copy()
         return out
 
+    def fragments(self, **options):
+        """Fragments of the current state (:func:`sphwarp.fragments.find_fragments`; options:
+        ``damage_threshold``, ``link_factor``)."""
+        from sphwarp.fragments import find_fragments
+
+        return find_fragments(self, **options)
+
     def diagnostics(self) -> dict[str, float]:
         """Energies (J, or J per unit depth/area in 2D/1D), momentum (kg m/s) and the clock."""
         c = self.clock.read()
@@ -442,7 +449,10 @@ class Simulation:
         def output() -> None:
             self._watchdog(self.clock.read(), force=True)  # never a snapshot of a bad state
             if folder is not None:
-                folder.write_snapshot(self.time, self.field("position"), self.fields())
+                fields = self.fields()
+                if self.config.damage:  # fragments (sphwarp/fragments.py) of this output time
+                    fields["fragment_id"] = self.fragments().labels
+                folder.write_snapshot(self.time, self.field("position"), fields)
                 rs["snapshots"] += 1
             for o in observers:
                 o.on_output(self)
@@ -503,6 +513,8 @@ class Simulation:
                         rs["next_output"] = len(times)
                 rs["complete"] = True
                 checkpoint()
+                if folder is not None and self.config.damage:
+                    self.fragments().write_csv(folder.path / "fragments.csv")
             except SimulationError as err:
                 if folder is None:
                     raise
