@@ -1,0 +1,123 @@
+"""Export a run's snapshots for tools that do not read VTKHDF: per-step VTU (+ .pvd) or CSV.
+
+    python -m sphwarp export RUN_DIR --format vtu    # RUN_DIR/export/step_0000.vtu ... + particles.pvd
+    python -m sphwarp export RUN_DIR --format csv    # RUN_DIR/export/step_0000.csv ... + steps.csv
+
+VTU (through meshio, one vertex cell per particle) opens in ParaView, VisIt and anything built
+on VTK; the ``.pvd`` index carries the real time of every step. Tensors are written as 9
+components (row-major), vectors as 3. CSV has one row per particle: ``x, y, z`` [m], then
+every field, vectors as ``name_x, name_y, name_z`` and tensors as ``name_xx, name_xy, ...``
+(row-major); ``steps.csv`` maps step index to time [s] and file.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from sphwarp.output.vtkhdf import read_vtkhdf
+
+__all__ = ["FORMATS", "ExportError", "export_run", "snapshot_file"]
+
+FORMATS = ("vtu", "csv")
+_AXES = "xyz"
+
+
+class ExportError(ValueError):
+    """A run folder that cannot be exported (missing, no snapshot file, unknown format)."""
+
+
+def snapshot_file(run_dir: str | os.PathLike) -> Path:
+    """``RUN_DIR/particles.vtkhdf``, or an :class:`ExportError` saying what is missing."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ExportError(f"run folder {run_dir} does not exist")
+    path = run_dir / "particles.vtkhdf"
+    if not path.is_file():
+        raise ExportError(f"{run_dir} holds no particles.vtkhdf: is it the output folder of a run?")
+    return path
+
+
+def _columns(name: str, a: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """Column names and (n, c) values of one field: scalars 1 column, (n, 3) 3, (n, 3, 3) 9."""
+    n = len(a)
+    if a.ndim == 1:
+        return [name], a.reshape(n, 1)
+    if a.shape[1:] == (3, 3):
+        return [f"{name}_{_AXES[i]}{_AXES[j]}" for i in range(3) for j in range(3)], a.reshape(n, 9)
+    if a.shape[1:] == (3,):
+        return [f"{name}_{c}" for c in _AXES], a
+    flat = a.reshape(n, -1)
+    return [f"{name}_{k}" for k in range(flat.shape[1])], flat
+
+
+def _write_vtu(path: Path, points: np.ndarray, data: dict[str, np.ndarray]) -> None:
+    import meshio
+
+    n = len(points)
+    point_data = {}
+    for name, a in data.items():
+        a = np.asarray(a)
+        if a.dtype == np.bool_:
+            a = a.astype(np.uint8)
+        point_data[name] = a.reshape(n, 9) if a.shape[1:] == (3, 3) else a
+    cells = [("vertex", np.arange(n, dtype=np.int64).reshape(n, 1))]
+    meshio.Mesh(np.asarray(points), cells, point_data=point_data).write(path, file_format="vtu", binary=True)
+
+
+def _number_format(dtype) -> str:
+    """Integers as integers; floats with enough digits to read back exactly."""
+    dtype = np.dtype(dtype)
+    if np.issubdtype(dtype, np.integer) or dtype == np.bool_:
+        return "%d"
+    return "%.9g" if dtype.itemsize <= 4 else "%.17g"
+
+
+def _write_csv(path: Path, points: np.ndarray, data: dict[str, np.ndarray]) -> None:
+    points = np.asarray(points)
+    names, blocks, fmt = ["x", "y", "z"], [points.astype(np.float64)], [_number_format(points.dtype)] * 3
+    for name, a in data.items():
+        a = np.asarray(a)
+        cols, values = _columns(name, a)
+        names += cols
+        blocks.append(values.astype(np.float64))
+        fmt += [_number_format(a.dtype)] * len(cols)
+    np.savetxt(path, np.hstack(blocks), delimiter=",", header=",".join(names), comments="", fmt=fmt)
+
+
+def _write_pvd(path: Path, entries: list[tuple[float, str]]) -> None:
+    rows = "\n".join(f'    <DataSet timestep="{t!r}" group="" part="0" file={quoteattr(f)}/>' for t, f in entries)
+    path.write_text('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">\n'
+                    f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+
+
+def export_run(run_dir: str | os.PathLike, fmt: str = "vtu", out_dir: str | os.PathLike | None = None) -> list[Path]:
+    """Write every snapshot of ``RUN_DIR/particles.vtkhdf`` as ``fmt`` ("vtu" or "csv") into
+    ``out_dir`` (default ``RUN_DIR/export``); returns the files written, the index last
+    (``particles.pvd`` for VTU, ``steps.csv`` for CSV)."""
+    if fmt not in FORMATS:
+        raise ExportError(f"unknown export format {fmt!r}, expected one of {', '.join(FORMATS)}")
+    source = snapshot_file(run_dir)
+    out = Path(out_dir) if out_dir is not None else Path(run_dir) / "export"
+    out.mkdir(parents=True, exist_ok=True)
+    steps = read_vtkhdf(source)
+    if not steps:
+        raise ExportError(f"{source} holds no complete snapshot")
+    digits = max(4, len(str(len(steps) - 1)))
+    written, index = [], []
+    for k, s in enumerate(steps):
+        path = out / f"step_{k:0{digits}d}.{fmt}"
+        (_write_vtu if fmt == "vtu" else _write_csv)(path, s["points"], s["point_data"])
+        written.append(path)
+        index.append((s["time"], path.name))
+    if fmt == "vtu":
+        idx = out / "particles.pvd"
+        _write_pvd(idx, index)
+    else:
+        idx = out / "steps.csv"
+        idx.write_text("step,time,file\n" + "".join(f"{k},{t!r},{f}\n" for k, (t, f) in enumerate(index)))
+    written.append(idx)
+    return written
