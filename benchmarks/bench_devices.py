@@ -187,7 +187,9 @@ def main(argv=None) -> int:
                 print(f"{r['device_name']} {precision} N={r['particles']:,}: {r['ms_per_step']:.3f} ms/step, "
                       f"{r['particle_steps_per_s']:.3g} particle-steps/s", file=sys.stderr, flush=True)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or None, "warp": wp.__version__,
+    import os
+
+    meta = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or os.environ.get("SPHWARP_COMMIT"), "warp": wp.__version__,
             "python": platform.python_version(), "command": " ".join(sys.argv), "scenario": str(SCENARIO.name)}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
