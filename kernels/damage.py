@@ -10,9 +10,11 @@ Each particle carries its flaws' activation strains (sphwarp/flaws.py, ascending
 - growth while in tension: d(D^(1/3))/dt = n_now^(1/3) c_g / R_s, c_g = 0.4 c_l the crack
   speed and R_s = h the particle's flaw size. Each active flaw grows a crack whose volume is
   (c_g t)^3 (Grady & Kipp 1980), so n flaws give D = n (c_g t / R_s)^3, hence the cube root;
-  it is this form that yields the Grady-Kipp law sigma_peak ~ edot^(3/(m+3)) under a constant
-  strain rate (a rate linear in n, as some codes use, gives edot^(1/(m+1)) instead; measured
-  here: 0.07 for m = 9, against 0.25 expected, see tests/test_fracture.py);
+  in the continuum limit (many flaws per particle) this form yields the Grady-Kipp law
+  sigma_peak ~ edot^(3/(m+3)) under a constant strain rate, where a rate linear in n (as some
+  codes use) gives edot^(1/(m+1)). With the ~ln N flaws per particle of the seeding, the law
+  holds only in a crossover between a cap-limited regime at low rates and a saturated one at
+  high rates (measured in tests/test_fracture.py and the README);
 - D <= n_act / n_tot (a particle with few active flaws cannot be fully damaged), D never
   decreases, D <= 1.
 D^(1/3) is integrated with a forward step from the rate of the last evaluation: with a

@@ -141,13 +141,16 @@ def build(precision: str) -> SimpleNamespace:
                     rhoj = rho[j]
                     art = mat33()
                     if use_art_stress != 0:
-                        f = K.kernel_w(r, hij, p) / K.kernel_w(Real(0.5) * (spacing[i] + spacing[j]), hij, p)
-                        art = wp.pow(f, art_n) * (Ri + art_stress[j])
+                        Rsum = Ri + art_stress[j]
+                        # R is negative semi-definite: R_i + R_j = 0 iff its trace is 0 (no tension)
+                        if wp.trace(Rsum) != Real(0.0):
+                            f = K.kernel_w(r, hij, p) / K.kernel_w(Real(0.5) * (spacing[i] + spacing[j]), hij, p)
+                            art = wp.pow(f, art_n) * Rsum
                     Bj = Bi
                     if corrected != 0:
                         Bj = correction[j]
-                    force, de_j, mu = pair_terms(rij, r, hij, vi - v[j], si, stress[j] / (rhoj * rhoj), Bi, Bj,
-                                                 corrected, ci, sound_speed[j], rhoi, rhoj, art, p)
+                    force, de_j, mu = pair_terms(rij, r, hij, vi - v[j], si, stress[j] * (Real(1.0) / (rhoj * rhoj)),
+                                                 Bi, Bj, corrected, ci, sound_speed[j], rhoi, rhoj, art, p)
                     a += mass[j] * force
                     de += mass[j] * de_j
                     mu_max = wp.max(mu_max, mu)

@@ -58,11 +58,13 @@ def test_peak_stress_rises_with_strain_rate():
 
 
 @pytest.mark.xfail(strict=True, reason=(
-    "Known gap: the per-particle Benz-Asphaug model at this resolution (800 flawed particles, "
-    "about N ln N = 7,700 flaws) gives a log-log slope of 0.07-0.08 against 3/(m+3) = 0.25 (m = 9) "
-    "and 0.43 (m = 4): the flaw thresholds span only (N ln N)^(1/m) and the peak is set by the "
-    "first activations; see the note of issue 4 and benchmarks/gpu_cases.py (case rod) at finer "
-    "resolution."))
+    "Known gap: with ~ln N flaws per particle the Benz-Asphaug model reproduces the Grady-Kipp law "
+    "sigma ~ edot^(3/(m+3)) only in a crossover. Measured (basalt, m = 9, 800 flawed particles): "
+    "peak 63, 69, 80, 107, 199, 467 MPa at 1e2, 1e3, 3.2e3, 1e4, 3.2e4, 1e5 1/s, a local slope "
+    "rising from 0.04 to 0.74 that passes 0.25 near 5e3 1/s: at low rates the cap D <= n_act/n_tot "
+    "makes the peak strain-controlled (rate-independent), at high rates every flaw is active at "
+    "once and the growth time h/(n^(1/3) c_g) fixes the failure time (slope -> 1). m = 4 gives 0.08 "
+    "at 1e2-1e3 1/s. See the note of issue 4."))
 def test_peak_stress_follows_grady_kipp_scaling():
     rates = [1e2, 3.162e2, 1e3]
     peaks = [peak_stress(r) for r in rates]
