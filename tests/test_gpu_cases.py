@@ -1,7 +1,7 @@
 """Verification runs that need ~10^5 steps or ~10^6 particles: on CUDA only (skipped elsewhere).
 
 - Oscillating plate (Gray, Monaghan & Swift 2001; REFERENCES.md case 6): period within 5 % of
-  thin-plate theory at the default resolution (H/dx = 10) and closer at double resolution.
+  thin-plate theory at the default resolution (H/dx = 20) and closer at double resolution.
 - Tensile rod strain-rate scaling (REFERENCES.md case 8) at a resolution with enough flaws.
 """
 
@@ -39,12 +39,12 @@ def plate_period(dx: float, t_end: float = 0.3) -> tuple[float, float]:
 
 
 def test_oscillating_plate_period():
-    """Thin-plate theory: T = 0.2540 s. Tolerance 5 % at H/dx = 10 (SPH bending stiffness with
-    ten particles across the thickness), and the error must shrink at H/dx = 20."""
-    coarse, theory = plate_period(2.0e-3)
-    fine, _ = plate_period(1.0e-3)
+    """Thin-plate theory: T = 0.2540 s. Tolerance 5 % at the default H/dx = 20; the error is first
+    order in dx (+22 % at H/dx = 5, +10.3 % at 10, measured on the CPU), and must shrink at 40."""
+    coarse, theory = plate_period(1.0e-3)
+    fine, _ = plate_period(0.5e-3)
     err_coarse, err_fine = abs(coarse / theory - 1), abs(fine / theory - 1)
-    print(f"plate period: theory {theory:.4f} s, H/dx=10: {coarse:.4f} s ({err_coarse:+.1%}), "
-          f"H/dx=20: {fine:.4f} s ({err_fine:+.1%})")
+    print(f"plate period: theory {theory:.4f} s, H/dx=20: {coarse:.4f} s ({err_coarse:+.1%}), "
+          f"H/dx=40: {fine:.4f} s ({err_fine:+.1%})")
     assert err_coarse < 0.05
     assert err_fine < err_coarse
