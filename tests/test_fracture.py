@@ -117,3 +117,18 @@ def test_target_under_initial_velocity_field_fractures():
     assert fr.n_fragments >= 2
     assert fr.largest_fraction < 0.9
     assert abs(sim.diagnostics()["total_energy"] / e0["total_energy"] - 1) < 1e-3
+
+
+def test_tensile_rod_3d_separates():
+    """3D variant at dx = 1 mm (6,000 particles): the flawed middle fails, the grips stay intact
+    and end in two different fragments."""
+    sim = Simulation.from_file("scenarios/tensile_rod_3d.toml", device="cpu",
+                               overrides=[f"bodies.{i}.dx=1e-3" for i in range(3)])
+    x0 = sim.field("position")
+    middle = np.abs(x0[:, 0]) < 0.01
+    sim.advance_to(4e-6)
+    D = sim.field("damage")
+    assert np.all(D[~middle] == 0.0) and np.mean(D[middle] > 0.99) > 0.3
+    fr = sim.fragments()
+    left, right = fr.labels[x0[:, 0] < -0.025], fr.labels[x0[:, 0] > 0.025]
+    assert len(set(left)) == 1 and len(set(right)) == 1 and left[0] != right[0] and min(left[0], right[0]) >= 0
