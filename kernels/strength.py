@@ -95,7 +95,16 @@ def build(precision: str) -> SimpleNamespace:
         if materials[material_id[i]].shear_modulus <= Real(0.0):
             correction[i] = mat33()
             return
-        Q, d = wp.eig3(stress[i])  # stress = Q diag(d) Q^T, eigenvectors in the columns of Q
+        sig = stress[i]
+        # Gershgorin: every eigenvalue is <= max_a (sig_aa + sum_b!=a |sig_ab|); when that bound
+        # is <= 0 there is no tension and R = 0 without an eigendecomposition (most particles).
+        g0 = sig[0, 0] + wp.abs(sig[0, 1]) + wp.abs(sig[0, 2])
+        g1 = sig[1, 1] + wp.abs(sig[1, 0]) + wp.abs(sig[1, 2])
+        g2 = sig[2, 2] + wp.abs(sig[2, 0]) + wp.abs(sig[2, 1])
+        if wp.max(g0, wp.max(g1, g2)) <= Real(0.0):
+            correction[i] = mat33()
+            return
+        Q, d = wp.eig3(sig)  # stress = Q diag(d) Q^T, eigenvectors in the columns of Q
         s = -epsilon / (rho[i] * rho[i])
         r = vec3(s * wp.max(d[0], Real(0.0)), s * wp.max(d[1], Real(0.0)), s * wp.max(d[2], Real(0.0)))
         correction[i] = Q @ wp.diag(r) @ wp.transpose(Q)

@@ -172,3 +172,34 @@ def test_elastic_plastic_planar_impact_two_wave_structure():
     assert np.median(sigma_xx[between]) == pytest.approx(hel, rel=0.05)
     assert plateau > 2 * hel  # the plastic wave carries the larger stress
     assert sim.field("plastic_strain").max() > 0.0
+
+
+@pytest.mark.parametrize("precision", PRECISIONS)
+def test_artificial_stress_tensor(precision):
+    """R = Q diag(-eps max(sigma_a, 0)/rho^2) Q^T (Monaghan 2000), for tensile, mixed and purely
+    compressive stresses (the last take the no-eigendecomposition shortcut); fluids get R = 0."""
+    T = real_types(precision)
+    K = strength.build(precision)
+    rng = np.random.default_rng(4)
+    n = 24
+    A = rng.normal(size=(n, 3, 3)) * 1e7
+    sigma = 0.5 * (A + A.transpose(0, 2, 1))
+    sigma[16:] -= 1e8 * np.eye(3)  # strongly compressive: no positive principal stress
+    rho = rng.uniform(2000.0, 3000.0, n)
+    eps = 0.3
+    mats = [material_params(library_material("basalt"), precision), material_params(library_material("ideal_gas"), precision)]
+    mid = np.zeros(n, dtype=np.int32)
+    mid[-1] = 1
+    out = wp.zeros(n, dtype=T.mat33)
+    wp.launch(K.artificial_stress, dim=n, inputs=[wp.array(sigma.astype(T.np_dtype), dtype=T.mat33),
+                                                   wp.array(rho.astype(T.np_dtype), dtype=T.Real), T.Real(eps),
+                                                   wp.array(mid, dtype=wp.int32),
+                                                   wp.array(mats, dtype=T.MaterialParams)], outputs=[out])
+    got = out.numpy().astype(float)
+    d, Q = np.linalg.eigh(sigma.astype(T.np_dtype).astype(float))
+    want = np.einsum("iab,ib,icb->iac", Q, -eps * np.maximum(d, 0.0) / rho[:, None] ** 2, Q)
+    want[-1] = 0.0
+    scale = np.max(np.abs(want))
+    tol = 1e-5 if precision == "float32" else 1e-10  # Jacobi eigensolver accuracy
+    assert np.max(np.abs(got - want)) <= tol * scale
+    assert np.all(got[16:] == 0.0)
