@@ -24,6 +24,7 @@ import warp as wp
 
 from sphwarp import geometry
 from sphwarp.kernels import boundary as boundary_kernels
+from sphwarp.kernels.types import real_types
 from sphwarp.materials import material_params
 from sphwarp.scenario import Scenario, load_scenario, scenario_from_dict
 from sphwarp.state import STATE_FIELDS, Clock, Model, State
@@ -169,7 +170,7 @@ class Simulation:
         mask, prescribed, planes = self._boundaries(data)
         flaw_set = self._seed_flaws(data)
         dev, prec = self.device, self.precision
-        T = self.stepper_types = __import__("sphwarp.kernels.types", fromlist=["real_types"]).real_types(prec)
+        T = self.stepper_types = real_types(prec)  # also read by the watchdog
         fdt = T.np_dtype
         self.model = Model(
             mass=wp.array(data["m"].astype(fdt), dtype=T.Real, device=dev),
