@@ -23,9 +23,18 @@ de_i/dt = -sum_j m_j v_ij . (sigma_i/rho_i^2 B_i grad_i W_ij) - (viscous and art
 which keeps d/dt sum m (v^2/2 + e) = 0. It makes the stress divergence first-order consistent,
 also at free surfaces, where the plain form makes bending too soft.
 
-Artificial stress (kernels/strength.py; Monaghan 2000) adds f_ij^n (R_i + R_j) to A_ij, with
-f_ij = W(r_ij)/W(dp_ij); boundary images (kernels/boundary.py) take part as neighbours, and
-walls with friction add the Coulomb term of kernels/boundary.py.
+Artificial stress (kernels/strength.py; Monaghan 2000, J. Comput. Phys. 159, 290; Gray, Monaghan
+& Swift 2001, CMAME 190, 6641) adds (f_ij^n - c_ij) (R_i + R_j) to A_ij, with f_ij =
+W(r_ij)/W(dp_ij) and c_ij the mean of the particles' reference-lattice weights c (0 in
+Monaghan's form). sphwarp's consistent form takes
+    c = sum_j f_ij^n r_ij W'(r_ij) / sum_j r_ij W'(r_ij)   over the body's ideal lattice,
+so that sum_j V_j (f_ij^n - c) r_ij (x) grad W_ij = 0 there: a smooth R field then exerts no net
+force to leading order (in Monaghan's form it acts like an extra stress, c rho^2 R: for the cubic
+spline at h = 1.3 dx in 2D, c = 0.415, so epsilon = 0.3 softens tension by 12 %), while the
+repulsion between particles closer than dp (f > 1), which suppresses the tensile instability,
+stays. ``lattice_weights`` evaluates f^n and r W' at lattice offsets for c. Boundary images
+(kernels/boundary.py) take part as neighbours, and walls with friction add the Coulomb term of
+kernels/boundary.py.
 
 Time step (Monaghan 1989, J. Comput. Phys. 82, 1, eq. 2.13 with the force criterion):
     dt_i = cfl min( h_i / (c_i + 0.6 (alpha c_i + beta max_j |mu_ij|)), sqrt(h_i / |a_i|) ),
@@ -98,11 +107,12 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.func(module=M)
     def pair_terms(rij: vec3, hij: Real, vij: vec3, ti: mat33, tj: mat33, ri: mat33, rj: mat33, use_art: int,
-                   spacing_ij: Real, art_n: Real, corrected: int, ci: Real, cj: Real, rhoi: Real, rhoj: Real,
-                   p: SPHParams):
+                   spacing_ij: Real, offset_ij: Real, art_n: Real, corrected: int, ci: Real, cj: Real,
+                   rhoi: Real, rhoj: Real, p: SPHParams):
         """Force per unit m_j on i (m/s^2 per kg), its energy term (W/kg per kg) and |mu_ij|.
         ``ti``, ``tj`` are sigma/rho^2 B of the two particles (B = I uncorrected), ``ri``, ``rj``
-        their artificial-stress tensors and ``spacing_ij`` the mean initial spacing (m)."""
+        their artificial-stress tensors, ``spacing_ij`` the mean initial spacing (m) and ``offset_ij``
+        the mean reference-lattice weight c subtracted from f^n (0: Monaghan's form)."""
         r = wp.length(rij)
         gw = K.kernel_gradient(rij, r, hij, p)
         av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + cj), Real(0.5) * (rhoi + rhoj), p)
@@ -118,7 +128,7 @@ def build(precision: str) -> SimpleNamespace:
                     fn = f2 * f2
                 else:
                     fn = wp.pow(f, art_n)
-                fc += fn * (rsum @ gw)
+                fc += (fn - offset_ij) * (rsum @ gw)
         fs = (ti + tj) @ gw
         de = Real(0.0)
         if corrected != 0:
@@ -134,8 +144,9 @@ def build(precision: str) -> SimpleNamespace:
                         h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
                         stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
                         materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
-                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real), art_n: Real,
-                        use_art_stress: int, corrected: int, dt: wp.array(dtype=wp.float64), p: SPHParams,
+                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
+                        art_offset: wp.array(dtype=Real), art_n: Real, use_art_stress: int, corrected: int,
+                        dt: wp.array(dtype=wp.float64), p: SPHParams,
                         # outputs
                         accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
                         dt_signal: wp.array(dtype=Real)):
@@ -150,6 +161,7 @@ def build(precision: str) -> SimpleNamespace:
         ci = sound_speed[i]
         ti = stress_term[i]
         spi = spacing[i]
+        ofi = art_offset[i]
         ri = mat33()
         if use_art_stress != 0:
             ri = art_stress[i]
@@ -167,7 +179,8 @@ def build(precision: str) -> SimpleNamespace:
                 if use_art_stress != 0:
                     rj = art_stress[j]
                 force, de_j, mu = pair_terms(xi - x[j], Real(0.5) * (hi + h[j]), vi - v[j], ti, stress_term[j],
-                                             ri, rj, use_art_stress, Real(0.5) * (spi + spacing[j]), art_n,
+                                             ri, rj, use_art_stress, Real(0.5) * (spi + spacing[j]),
+                                             Real(0.5) * (ofi + art_offset[j]), art_n,
                                              corrected, ci, sound_speed[j], rhoi, rho[j], p)
                 mj = mass[j]
                 a += mj * force
@@ -184,8 +197,8 @@ def build(precision: str) -> SimpleNamespace:
                         if use_art_stress != 0:
                             rj = art_stress[j]
                         force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
-                                                     Real(0.5) * (spi + spacing[j]), art_n, corrected, ci,
-                                                     sound_speed[j], rhoi, rho[j], p)
+                                                     Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]),
+                                                     art_n, corrected, ci, sound_speed[j], rhoi, rho[j], p)
                         mj = mass[j]
                         a += mj * force
                         de += mj * de_j
@@ -208,8 +221,8 @@ def build(precision: str) -> SimpleNamespace:
                             rj = P @ art_stress[j] @ P
                         # the image's sigma/rho^2 B is P (sigma_j/rho_j^2 B_j) P, since P P = I
                         force, de_j, mu = pair_terms(rij, hij, vi - P @ v[j], ti, P @ stress_term[j] @ P, ri, rj,
-                                                     use_art_stress, Real(0.5) * (spi + spacing[j]), art_n,
-                                                     corrected, ci, sound_speed[j], rhoi, rho[j], p)
+                                                     use_art_stress, Real(0.5) * (spi + spacing[j]),
+                                                     Real(0.5) * (ofi + art_offset[j]), art_n, corrected, ci, sound_speed[j], rhoi, rho[j], p)
                         a_img += mass[j] * force
                         de += mass[j] * de_j
                         mu_max = wp.max(mu_max, mu)
@@ -226,5 +239,15 @@ def build(precision: str) -> SimpleNamespace:
             dt_i = wp.min(dt_i, wp.sqrt(hi / amag))
         wp.atomic_min(dt_signal, 0, p.cfl * dt_i)
 
+    @wp.kernel(module=M)
+    def lattice_weights(offsets: wp.array(dtype=vec3), h: Real, spacing: Real, art_n: Real, p: SPHParams,
+                        # outputs
+                        weights: wp.array(dtype=vec2)):
+        """(f^n, r dW/dr) of each lattice offset r_ij (m) for the artificial-stress offset c."""
+        k = wp.tid()
+        r = wp.length(offsets[k])
+        f = K.kernel_w(r, h, p) / K.kernel_w(spacing, h, p)
+        weights[k] = vec2(wp.pow(f, art_n), r * K.kernel_dwdr(r, h, p))
+
     return SimpleNamespace(effective_stress=effective_stress, momentum_energy=momentum_energy,
-                           artificial_viscosity=artificial_viscosity)
+                           artificial_viscosity=artificial_viscosity, lattice_weights=lattice_weights)

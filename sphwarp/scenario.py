@@ -160,6 +160,9 @@ class SPHConfig(_Model):
                               ge=0)
     artificial_stress: float = F(0.3, "-", "Monaghan artificial stress epsilon for solids (0: off)", ge=0, le=1)
     artificial_stress_exponent: float = F(4.0, "-", "exponent n of f_ij^n in the artificial stress", gt=0)
+    artificial_stress_consistent: bool = F(True, "-", "subtract the lattice mean c of f_ij^n, so a smooth stress "
+                                           "field feels no artificial stress (false: Monaghan's form, which "
+                                           "softens tension by c epsilon; c = 0.41 in 2D at h = 1.3 dx)")
     gradient_correction: bool = F(False, "-", "Randles-Libersky corrected velocity gradient (first-order consistent)")
 
 

@@ -28,7 +28,7 @@ from sphwarp.kernels.types import real_types
 from sphwarp.materials import material_params
 from sphwarp.scenario import Scenario, load_scenario, scenario_from_dict
 from sphwarp.state import STATE_FIELDS, Clock, Model, State
-from sphwarp.stepper import Stepper, StepperConfig
+from sphwarp.stepper import Stepper, StepperConfig, artificial_stress_offset
 
 #: Fields written to every snapshot (name -> attribute of State or Model).
 SNAPSHOT_FIELDS = ["density", "pressure", "velocity", "internal_energy", "sound_speed", "smoothing_length",
@@ -149,7 +149,8 @@ class Simulation:
         materials = sc.materials_resolved()
         names = sc.material_names()
         self.materials = [materials[n] for n in names]
-        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("x", "v", "m", "h", "rho", "e", "mat", "body", "dx")}
+        cols: dict[str, list[np.ndarray]] = {k: [] for k in ("x", "v", "m", "h", "rho", "e", "mat", "body", "dx",
+                                                         "art_c")}
         for b, body in enumerate(sc.bodies):
             mat = materials[body.material]
             x = geometry.fill_shape(body.shape, body.dx, d, body.lattice)
@@ -166,6 +167,7 @@ class Simulation:
             cols["mat"].append(np.full(n, names.index(body.material), dtype=np.int32))
             cols["body"].append(np.full(n, b, dtype=np.int32))
             cols["dx"].append(np.full(n, body.dx))
+            cols["art_c"].append(np.full(n, self._art_offset(body.lattice)))
         data = {k: np.concatenate(v) for k, v in cols.items()}
         mask, prescribed, planes = self._boundaries(data)
         flaw_set = self._seed_flaws(data)
@@ -179,6 +181,7 @@ class Simulation:
             materials=wp.array([material_params(m, prec) for m in self.materials], dtype=T.MaterialParams,
                                device=dev),
             spacing=wp.array(data["dx"].astype(fdt), dtype=T.Real, device=dev),
+            art_offset=wp.array(data["art_c"].astype(fdt), dtype=T.Real, device=dev),
             constraint_mask=wp.array(mask.astype(fdt), dtype=T.vec3, device=dev),
             constraint_velocity=wp.array(prescribed.astype(fdt), dtype=T.vec3, device=dev),
             planes=wp.array(planes, dtype=boundary_kernels.build(prec).Plane, device=dev),
@@ -194,6 +197,15 @@ class Simulation:
         state.smoothing_length.assign(data["h"].astype(fdt))
         self.state = state
         self._h_max0 = float(data["h"].max())
+
+    def _art_offset(self, lattice: str) -> float:
+        """The consistent artificial stress's lattice weight c for bodies of ``lattice`` (0 in
+        Monaghan's form; kernels/momentum_energy.py)."""
+        sph = self.scenario.sph
+        if not sph.artificial_stress_consistent:
+            return 0.0
+        return artificial_stress_offset(self.dimension, sph.kernel, sph.h_factor, sph.artificial_stress_exponent,
+                                        lattice, self.precision, self.device)
 
     def _seed_flaws(self, data: dict):
         """Weibull flaws (sphwarp/flaws.py) for the bodies of brittle materials (weibull_k > 0),

@@ -24,6 +24,8 @@ class Model:
         body_id: (N,) int32, index of the scenario body the particle came from.
         materials: (n_materials,) MaterialParams structs.
         spacing: (N,) Real, the particle's initial lattice spacing dx in m (artificial stress).
+        art_offset: (N,) Real, the artificial-stress lattice weight c of the particle's body
+            (kernels/momentum_energy.py; 0 in Monaghan's form).
         constraint_mask: (N,) vec3, 1 where a velocity component is prescribed, else 0.
         constraint_velocity: (N,) vec3, the prescribed velocity in m/s (where masked).
         planes: (n_planes,) boundary.Plane structs: rigid walls and symmetry planes.
@@ -43,6 +45,7 @@ class Model:
     body_id: wp.array
     materials: wp.array
     spacing: wp.array
+    art_offset: wp.array
     constraint_mask: wp.array
     constraint_velocity: wp.array
     planes: wp.array

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import warp as wp
 
 from sphwarp.kernels import damage as damage_kernels
@@ -54,6 +55,31 @@ class StepperConfig:
     damage: bool = False  # Grady-Kipp damage (some particle has flaws)
     neighbor_list: bool = True  # store the neighbours once per evaluation (kernels/neighbor_list.py)
     reorder_interval: int = 0  # steps between reorderings of the particles by cell (0: never)
+
+
+def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, exponent: float, lattice: str,
+                             precision: str = "float64", device=None) -> float:
+    """The consistent artificial stress's weight c = sum_j f_ij^n r_ij W'_ij / sum_j r_ij W'_ij over
+    the neighbours of a particle inside an ideal lattice (kernels/momentum_energy.py), with h =
+    h_factor dx; it does not depend on dx. Evaluated with the run's own kernel functions."""
+    from sphwarp import geometry  # here: geometry imports Warp kernels of its own
+
+    reach = 2.0 * h_factor + 2.0
+    pts = geometry.lattice_points([-reach] * 3, [reach] * 3, 1.0, dimension, lattice)
+    centre = pts[np.argmin(np.linalg.norm(pts - pts.mean(axis=0), axis=1))]
+    offsets = centre - pts
+    r = np.linalg.norm(offsets, axis=1)
+    offsets = offsets[(r > 0.0) & (r < 2.0 * h_factor)]
+    T = real_types(precision)
+    p = T.SPHParams()
+    p.dimension = dimension
+    p.kernel_type = KERNEL_TYPES[kernel]
+    out = wp.zeros(len(offsets), dtype=wp.types.vector(2, T.Real), device=device)
+    wp.launch(momentum_kernels.build(precision).lattice_weights, dim=len(offsets),
+              inputs=[wp.array(offsets.astype(T.np_dtype), dtype=T.vec3, device=device), T.Real(h_factor),
+                      T.Real(1.0), T.Real(exponent), p], outputs=[out], device=device)
+    fn, rdw = out.numpy().astype(np.float64).T
+    return float(np.sum(fn * rdw) / np.sum(rdw))
 
 
 class Stepper:
@@ -184,7 +210,7 @@ class Stepper:
         wp.launch(self.k_momentum.momentum_energy, dim=self.n,
                   inputs=[g.id, g.nbr, g.count, g.capacity, x, v, m.mass, rho, h, self.h_max, sound_speed,
                           self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
-                          self.T.Real(self.config.artificial_stress_exponent),
+                          m.art_offset,                          self.T.Real(self.config.artificial_stress_exponent),
                           int(self.config.artificial_stress > 0.0), int(self.config.gradient_correction),
                           clock.dt, self.params],
                   outputs=[out.acceleration, out.energy_rate, clock.dt_signal], device=self.device)
@@ -205,7 +231,7 @@ class Stepper:
         self.grid.build(states[0].position)
         wp.launch(R.cell_permutation, dim=n, inputs=[self.grid.id], outputs=[perm], device=dev)
         arrays = [a for st in states for a in st.arrays().values()]
-        arrays += [m.mass, m.material_id, m.body_id, m.spacing, m.constraint_mask, m.constraint_velocity, m.order]
+        arrays += [m.mass, m.material_id, m.body_id, m.spacing, m.art_offset, m.constraint_mask, m.constraint_velocity, m.order]
         for arr in arrays:
             tmp = self._buffer(arr.dtype, arr.dtype)
             wp.launch(self._gather_for(arr.dtype), dim=n, inputs=[arr, perm], outputs=[tmp], device=dev)

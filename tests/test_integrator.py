@@ -52,6 +52,7 @@ def tiny_system(precision, device, rng, dimension=2):
         "material_names": ["basalt"], "body_names": ["block"], "dimension": dimension, "precision": precision,
         # Optional models switched off: no walls, no prescribed velocities, no flaws.
         "spacing": wp.array(np.full(n, DX, dtype=f), dtype=T.Real, device=device),
+        "art_offset": wp.zeros(n, dtype=T.Real, device=device),
         "constraint_mask": wp.zeros(n, dtype=T.vec3, device=device),
         "constraint_velocity": wp.zeros(n, dtype=T.vec3, device=device),
         "planes": wp.zeros(0, dtype=boundary_kernels.build(precision).Plane, device=device),

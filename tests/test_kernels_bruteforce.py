@@ -492,10 +492,17 @@ def stress_term(s: System, sigma, correction=None):
     return wp.array(t.astype(s.T.np_dtype), dtype=s.T.mat33, device=s.device)
 
 
-def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbors="grid", correction=None, **av):
-    """The momentum-energy kernel on ``s``; with ``correction`` (B per particle), the corrected form."""
+def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbors="grid", correction=None,
+                        art=None, **av):
+    """The momentum-energy kernel on ``s``; with ``correction`` (B per particle), the corrected form;
+    with ``art`` (a dict of R, spacing, offset per particle and the exponent n), artificial stress."""
     T = s.T
     g, x, nb = s.grid(neighbors)
+    if art is not None:
+        nb = dict(nb, use_art_stress=1, art_n=art["n"],
+                  art_stress=wp.array(art["R"].astype(T.np_dtype), dtype=T.mat33, device=s.device),
+                  spacing=wp.array(art["spacing"].astype(T.np_dtype), dtype=T.Real, device=s.device),
+                  art_offset=wp.array(art["offset"].astype(T.np_dtype), dtype=T.Real, device=s.device))
     accel, de = s.out("vector"), s.out("scalar")
     dt_signal = wp.array([1e30], dtype=T.Real, device=s.device)
     launch(momentum_kernels.build(s.precision).momentum_energy, s.n, s.device, **nb, x=x, v=s.arr("v"),
@@ -579,6 +586,92 @@ def test_dt_force_criterion(rng, dimension, precision, device, launch):
     assert dt == pytest.approx(ref["dt"], rel=TOL[precision], abs=0.0)
     assert_close(accel, ref["accel"], precision, "accel")
     assert np.all(de == 0.0)  # at rest: no work
+
+
+@pytest.mark.parametrize("exponent", [4.0, 3.5], ids=["n4", "n3.5"])
+def test_artificial_stress_pair_term(rng, dimension, precision, device, neighbors, exponent, launch):
+    """Artificial stress in the momentum equation (kernels/momentum_energy.py docstring):
+    A_ij gains (f_ij^n - c_ij) (R_i + R_j), f_ij = W(r_ij, h_ij) / W(dp_ij, h_ij), dp_ij and c_ij
+    the means of the particles' spacings and lattice weights; its work enters de/dt like the
+    viscosity's (-1/2 m_j v_ij . F_ij), so momentum and energy stay conserved. Some particles
+    carry R = 0 (no tension). n = 4 takes the kernel's f^2 f^2 path, n = 3.5 the pow path."""
+    s = System(rng, dimension, precision, device)
+    sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
+    d = dimension
+    R = np.zeros((s.n, 3, 3))
+    for i in range(s.n):
+        if i % 3 == 2:
+            continue  # compression: R = 0
+        a = rng.normal(size=(d, d))
+        R[i, :d, :d] = -(a @ a.T) * 1e3  # negative semi-definite (m^5/(kg s^2) scale of sigma/rho^2)
+    R = R.astype(s.T.np_dtype).astype(np.float64)
+    spacing = (DX * rng.uniform(0.9, 1.1, s.n)).astype(s.T.np_dtype).astype(np.float64)
+    offset = rng.uniform(0.2, 0.6, s.n).astype(s.T.np_dtype).astype(np.float64)
+    art = {"R": R, "spacing": spacing, "offset": offset, "n": exponent}
+    accel, de, _ = run_momentum_energy(s, sigma, launch, neighbors=neighbors, art=art)
+    ref = np_momentum_energy(s, sigma)
+    pr = s.pairs("cubic_spline")
+    sp = 0.5 * (spacing[:, None] + spacing[None, :])
+    f = pr["w"] / np_kernel("cubic_spline", d, sp, pr["hij"])[0]
+    weight = np.where(pr["others"], f ** exponent - 0.5 * (offset[:, None] + offset[None, :]), 0.0)
+    Fa = np.einsum("ij,ijab,ijb->ija", weight, R[:, None] + R[None, :], pr["grad"])
+    assert np.abs(Fa).max() > 0.1 * np.abs(ref["F"]).max(), "the artificial stress term is negligible"
+    vij = s.v[:, None, :] - s.v[None, :, :]
+    want_a = ref["accel"] + np.einsum("j,ija->ia", s.mass, Fa)
+    want_de = ref["de"] - 0.5 * np.einsum("j,ija,ija->i", s.mass, vij, Fa)
+    assert_close(accel, want_a, precision, "accel with artificial stress")
+    assert_close(de, want_de, precision, "de/dt with artificial stress")
+    check_conservation(s, dict(ref, F=ref["F"] + Fa, accel=want_a), accel, de, precision)
+
+
+@pytest.mark.parametrize("lattice", ["cubic", "hexagonal"])
+def test_consistent_artificial_stress_on_a_lattice(rng, dimension, precision, device, lattice, launch):
+    """The lattice weight c (sphwarp.stepper.artificial_stress_offset) on an ideal lattice, h = 1.3 dx,
+    with R linear in x and no stress or viscosity: away from the edges (> 2h), Monaghan's form
+    (c = 0) pushes exactly like a stress c rho^2 R through the plain SPH divergence, and the
+    consistent form (f^n - c) exerts no force. Both hold to round-off, by the lattice's symmetry
+    (every second moment sum_j w(r) r_ij (x) r_ij is isotropic on the square, cubic and 2D hexagonal
+    lattices; the 3D hexagonal stacking is isotropic only to about 1e-3, measured 1.09e-3)."""
+    from sphwarp import geometry
+    from sphwarp.stepper import artificial_stress_offset
+
+    if dimension == 1 and lattice == "hexagonal":
+        pytest.skip("1D has one lattice")
+    d = dimension
+    half = {1: 8.0, 2: 5.0, 3: 3.6}[d] * DX
+    x = geometry.lattice_points([-half] * 3, [half] * 3, DX, d, lattice)
+    s = System(rng, d, precision, device, velocity="rest")
+    n = len(x)
+    vol = geometry.particle_volume(DX, d, lattice)
+    rho0 = MATERIALS["basalt"].rho0
+    s.n, s.material_id = n, np.zeros(n, dtype=np.int32)
+    s.set(x=x, v=np.zeros((n, 3)), h=np.full(n, 1.3 * DX), mass=np.full(n, rho0 * vol), rho=np.full(n, rho0),
+          c=np.full(n, 3000.0))
+    s.h_max = float(s.h.max())
+    g = rng.normal(size=(3, 3)) * 1e5
+    R = np.zeros((n, 3, 3))
+    R[:, :d, :d] = -np.eye(d) * 1e3 + (s.x @ g)[:, :d, None] * np.ones((d, d)) * 0.3
+    R = 0.5 * (R + R.transpose(0, 2, 1))
+    R = R.astype(s.T.np_dtype).astype(np.float64)
+    c = artificial_stress_offset(d, "cubic_spline", 1.3, 4.0, lattice, precision, device)
+    assert 0.05 < c < 1.0
+    inner = np.all(np.abs(s.x[:, :d]) < half - 2.0 * 1.3 * DX - 0.5 * DX, axis=1)
+    assert inner.sum() >= 1
+    zero = np.zeros((n, 3, 3))
+
+    def art_accel(offset):
+        art = {"R": R, "spacing": np.full(n, DX), "offset": np.full(n, offset), "n": 4.0}
+        return run_momentum_energy(s, zero, launch, art=art)[0][inner]
+
+    plain, _, _ = run_momentum_energy(s, R * rho0 ** 2, launch)  # stress_term = sigma / rho^2 = R
+    monaghan, consistent = art_accel(0.0), art_accel(c)
+    scale = np.abs(monaghan).max()
+    assert scale > 0.0
+    # float32: f^n - c cancels to ~1e-7 per pair, summed over up to 100 neighbours (measured <= 2e-5)
+    tol = 2e-3 if (d == 3 and lattice == "hexagonal") else {"float64": 1e-10, "float32": 1e-4}[precision]
+    err = np.abs(monaghan - c * plain[inner]).max()
+    assert err <= tol * scale, f"Monaghan's form vs c x plain stress: {err / scale:.2e}"
+    assert np.abs(consistent).max() <= tol * scale, np.abs(consistent).max() / scale
 
 
 def test_corrected_momentum_energy(rng, dimension, precision, device, neighbors, launch):
