@@ -49,13 +49,14 @@ STAGES = {
 }
 
 
-def build(device: str, precision: str, n_target: float):
+def build(device: str, precision: str, n_target: float, skin: float = 0.0):
     from sphwarp.scenario import load_scenario
     from sphwarp.simulation import Simulation
 
     dx = 1e-3 * (N_AT_1MM / n_target) ** (1.0 / 3.0)
     sc = load_scenario(SCENARIO, [f"bodies.0.dx={dx!r}", f"bodies.1.dx={dx!r}", f'simulation.precision="{precision}"',
-                                  "sph.grid_cells=256" if n_target > 3e6 else "sph.grid_cells=128"])
+                                  "sph.grid_cells=256" if n_target > 3e6 else "sph.grid_cells=128",
+                                  f"sph.neighbor_skin={skin!r}"])
     return Simulation(sc, device=device)
 
 
@@ -121,16 +122,17 @@ def peak_memory(device) -> int | None:
 
 
 def run_one(device: str, precision: str, n_target: float, steps: int, repeats: int, search: str = "list",
-            cell_fraction: float = 1.0) -> dict:
+            cell_fraction: float = 1.0, skin: float = 0.0) -> dict:
     """``search``: "list" (the stored neighbour list, default) or "grid" (every pair loop scans
-    the hash grid); ``cell_fraction``: the grid's cell size in units of the search radius 2 h_max."""
+    the hash grid); ``cell_fraction``: the grid's cell size in units of the search radius 2 h_max;
+    ``skin``: the list's Verlet skin (fraction of 2 h; sph.neighbor_skin)."""
     d = wp.get_device(device)
     if d.is_cuda:
         try:
             wp.reset_mempool_used_mem_high(d)
         except Exception:
             pass
-    sim = build(device, precision, n_target)
+    sim = build(device, precision, n_target, skin if search == "list" else 0.0)
     n = sim.n_particles
     grid = sim.stepper.grid
     grid.cell_size *= cell_fraction
@@ -139,6 +141,7 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
     sim.stepper.initialize(sim.state, sim.clock)
     sim.step(4)  # warm-up: compile, capture the graph
     wp.synchronize_device(device)
+    builds0 = sim.stepper.grid.list_builds()
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
@@ -146,6 +149,9 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
         wp.synchronize_device(device)
         times.append((time.perf_counter() - t0) / steps)
     ms = 1e3 * statistics.median(times)
+    list_rebuilds = None
+    if search == "list":  # list builds per step: forced (one per sim.step call) + skin used up
+        list_rebuilds = (sim.stepper.grid.list_builds() - builds0) / (repeats * steps)
     stages = stage_breakdown(sim, max(2, steps // 2))
     mem = peak_memory(device)
     diag = sim.diagnostics()
@@ -154,7 +160,8 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
             "ms_per_step_all": [1e3 * t for t in times], "particle_steps_per_s": n / (ms / 1e3),
             "stages_ms": stages, "peak_device_bytes": mem, "bytes_per_particle": (mem / n) if mem else None,
             "finite": bool(np.isfinite(diag["total_energy"])), "steps": steps, "repeats": repeats,
-            "search": search, "cell_fraction": cell_fraction, "list_capacity": grid.capacity,
+            "search": search, "cell_fraction": cell_fraction, "skin": skin if search == "list" else 0.0,
+            "list_rebuilds": list_rebuilds, "list_capacity": grid.capacity,
             "list_bytes": grid.nbytes}
 
 
@@ -167,6 +174,7 @@ def table(rows: list[dict]) -> str:
         st = r["stages_ms"]
         bpp = f"{r['bytes_per_particle']:.0f}" if r["bytes_per_particle"] else "-"
         search = r.get("search", "grid") + ("" if r.get("cell_fraction", 1.0) == 1.0 else f" (cell {r['cell_fraction']:g})")
+        search += f" (skin {r['skin']:g})" if r.get("skin") else ""
         out.append("| " + " | ".join([r["device_name"], r["precision"], search, f"{r['particles']:,}", f"{r['neighbours']:.0f}",
                                       f"{r['ms_per_step']:.3f}", f"{r['particle_steps_per_s']:.3g}",
                                       *[f"{st.get(s, 0.0):.3f}" for s in stage_names], bpp]) + " |")
@@ -184,6 +192,7 @@ def main(argv=None) -> int:
     p.add_argument("--search", default="list", help="comma list of neighbour searches: list (stored list), grid "
                    "(every loop scans the hash grid)")
     p.add_argument("--cell-fractions", default="1", help="comma list of grid cell sizes in units of 2 h_max")
+    p.add_argument("--skins", default="0", help="comma list of Verlet skins of the list (fraction of 2 h)")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "devices.json"))
     args = p.parse_args(argv)
     wp.init()
@@ -195,22 +204,22 @@ def main(argv=None) -> int:
                     continue
                 steps = args.steps if wp.get_device(device).is_cuda else max(2, min(args.steps, int(2e6 / size)))
                 failed = False
-                for search in args.search.split(","):
-                    for frac in [float(f) for f in args.cell_fractions.split(",")]:
-                        try:
-                            r = run_one(device, precision, size, steps, args.repeats, search, frac)
-                        except Exception as err:  # out of memory ends the sweep for this device/precision
-                            print(f"{device} {precision} {size:.3g}: stopped: {type(err).__name__}: {err}",
-                                  file=sys.stderr)
-                            failed = True
-                            break
-                        rows.append(r)
-                        print(f"{r['device_name']} {precision} {search} cell {frac:g} N={r['particles']:,}: "
-                              f"{r['ms_per_step']:.3f} ms/step, {r['particle_steps_per_s']:.3g} particle-steps/s, "
-                              f"stages {r['stages_ms']}", file=sys.stderr, flush=True)
-                        write(args.out, rows, meta_info(argv))
-                    if failed:
+                variants = [(search, frac, skin) for search in args.search.split(",")
+                            for frac in [float(f) for f in args.cell_fractions.split(",")]
+                            for skin in ([float(k) for k in args.skins.split(",")] if search == "list" else [0.0])]
+                for search, frac, skin in variants:
+                    try:
+                        r = run_one(device, precision, size, steps, args.repeats, search, frac, skin)
+                    except Exception as err:  # out of memory ends the sweep for this device/precision
+                        print(f"{device} {precision} {size:.3g}: stopped: {type(err).__name__}: {err}",
+                              file=sys.stderr)
+                        failed = True
                         break
+                    rows.append(r)
+                    print(f"{r['device_name']} {precision} {search} cell {frac:g} skin {skin:g} N={r['particles']:,}: "
+                          f"{r['ms_per_step']:.3f} ms/step, {r['particle_steps_per_s']:.3g} particle-steps/s, "
+                          f"list builds {r['list_rebuilds']}, stages {r['stages_ms']}", file=sys.stderr, flush=True)
+                    write(args.out, rows, meta_info(argv))
                 if failed:
                     break
     write(args.out, rows, meta_info(argv))

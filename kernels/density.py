@@ -33,6 +33,7 @@ def build(precision: str) -> SimpleNamespace:
     K = sph_kernel.build(precision)
     B = boundary.build(precision)
     nbr_listed = neighbor_list.build(precision).listed
+    list_particle = neighbor_list.build(precision).list_particle
     Plane = B.Plane
     M = module_name("density", precision)
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
@@ -74,7 +75,7 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.kernel(module=M)
     def velocity_gradient(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
-                          nbr_capacity: int, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                          nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
                           mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
                           h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane), corrected: int,
                           p: SPHParams,
@@ -84,7 +85,7 @@ def build(precision: str) -> SimpleNamespace:
         """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
         with ``corrected``, B_i = M_i^-1 is also written to ``correction`` (for the momentum equation)."""
         tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = list_particle(grid, nbr_owner, nbr_capacity, tid)
         xi = x[i]
         vi = v[i]
         hi = h[i]
@@ -96,9 +97,11 @@ def build(precision: str) -> SimpleNamespace:
             for c in range(listed):
                 j = nbr[c, tid]
                 rij = xi - x[j]
-                dL, dM = gradient_terms(rij, Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi, corrected, p)
-                L += dL
-                Mc -= dM
+                hij = Real(0.5) * (hi + h[j])
+                if wp.length(rij) < Real(SUPPORT) * hij:  # a Verlet list also holds pairs within the skin
+                    dL, dM = gradient_terms(rij, hij, mass[j] / rho[j], v[j] - vi, corrected, p)
+                    L += dL
+                    Mc -= dM
         else:
             for j in wp.hash_grid_query(grid, xi, radius):
                 if j != i:

@@ -68,6 +68,7 @@ def build(precision: str) -> SimpleNamespace:
     K = sph_kernel.build(precision)
     B = boundary.build(precision)
     nbr_listed = neighbor_list.build(precision).listed
+    list_particle = neighbor_list.build(precision).list_particle
     Plane = B.Plane
     M = module_name("momentum_energy", precision)
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
@@ -139,7 +140,7 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.kernel(module=M)
     def momentum_energy(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
-                        nbr_capacity: int, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                        nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
                         mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
                         h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
                         stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
@@ -153,7 +154,7 @@ def build(precision: str) -> SimpleNamespace:
         """Acceleration (m/s^2), specific energy rate (W/kg), and min over i of the CFL dt (s).
         ``stress_term`` is sigma/rho^2 B from ``effective_stress``."""
         tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = list_particle(grid, nbr_owner, nbr_capacity, tid)
         xi = x[i]
         vi = v[i]
         hi = h[i]
@@ -175,17 +176,19 @@ def build(precision: str) -> SimpleNamespace:
         if listed >= 0:  # the stored neighbour list (kernels/neighbor_list.py)
             for c in range(listed):
                 j = nbr[c, tid]
-                rj = zero
-                if use_art_stress != 0:
-                    rj = art_stress[j]
-                force, de_j, mu = pair_terms(xi - x[j], Real(0.5) * (hi + h[j]), vi - v[j], ti, stress_term[j],
-                                             ri, rj, use_art_stress, Real(0.5) * (spi + spacing[j]),
-                                             Real(0.5) * (ofi + art_offset[j]), art_n,
-                                             corrected, ci, sound_speed[j], rhoi, rho[j], p)
-                mj = mass[j]
-                a += mj * force
-                de += mj * de_j
-                mu_max = wp.max(mu_max, mu)
+                rij = xi - x[j]
+                hij = Real(0.5) * (hi + h[j])
+                if wp.length(rij) < Real(SUPPORT) * hij:  # a Verlet list also holds pairs within the skin
+                    rj = zero
+                    if use_art_stress != 0:
+                        rj = art_stress[j]
+                    force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
+                                                 Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]),
+                                                 art_n, corrected, ci, sound_speed[j], rhoi, rho[j], p)
+                    mj = mass[j]
+                    a += mj * force
+                    de += mj * de_j
+                    mu_max = wp.max(mu_max, mu)
         else:
             for j in wp.hash_grid_query(grid, xi, radius):
                 if j != i:

@@ -9,15 +9,26 @@ whenever any of its 32 threads has a candidate within range (the divergence that
 step on a GPU: benchmarks/RESULTS.md). Column-major storage ``nbr[c, tid]`` makes the reads of
 one iteration coalesced across a warp.
 
-Threads map to particles through ``hash_grid_point_id`` (cell order), in the builder and in
-the loops alike, so a list entry belongs to the same particle in both as long as the grid is
-not rebuilt in between. ``count[tid]`` is the true number of neighbours, also when it exceeds
+Threads map to particles through ``hash_grid_point_id`` (cell order) at the build, recorded in
+``owner``. ``count[tid]`` is the true number of neighbours, also when it exceeds
 the capacity; the loops then fall back to scanning the grid for that particle (correct, only
 slower) and the host grows the list at its next check (sphwarp/neighbors.py). ``count_max``
 receives the largest count (atomic max of integers: deterministic).
 
 Mirror images across boundary planes are not in the list: the loops query them separately, and
 only for particles within 2 h_max of a plane.
+
+With a skin s > 0 (a Verlet list; Verlet 1967, Phys. Rev. 159, 98) the list holds the pairs with
+r_ij < 2 h_ij + s and is kept over several steps: ``list_stale`` flags a rebuild as soon as a
+particle has moved by d_i since the build with 2 d_i + 2 max(h_i - h_i,build, 0) > s. Until then
+every pair with r_ij < 2 h_ij now is still listed (r_build <= r_now + d_i + d_j and
+d_i + d_j + 2 dh_ij <= s), and the loops skip the listed pairs outside the support. The thread of
+row ``tid`` works on particle ``owner[tid]`` (the grid's point of that thread at the build), in the
+builder and in the loops, so a row stays with its particle while the grid is rebuilt every step
+for the grid scans (overflowing particles, mirror images). ``rebuild[0]`` switches the builder
+on: the host sets it at the start of every chunk of steps (so interrupted and resumed runs rebuild
+on the same steps), ``list_stale`` when the skin is used up, and the stepper clears it after the
+build. No host synchronisation either way.
 """
 
 import functools
@@ -47,28 +58,57 @@ def build(precision: str) -> SimpleNamespace:
             return -1
         return c
 
+    @wp.func(module=M)
+    def list_particle(grid: wp.uint64, owner: wp.array(dtype=wp.int32), capacity: int, tid: int) -> int:
+        """The particle of thread ``tid`` in a pair loop: the list row's owner, or the grid's point."""
+        if capacity <= 0:
+            return wp.hash_grid_point_id(grid, tid)
+        return owner[tid]
+
     @wp.kernel(module=M)
     def build_neighbor_list(grid: wp.uint64, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
-                            h_max: wp.array(dtype=Real),
+                            h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32),
                             # outputs
                             nbr: wp.array2d(dtype=wp.int32), count: wp.array(dtype=wp.int32),
-                            count_max: wp.array(dtype=wp.int32)):
-        """nbr[c, tid] = c-th neighbour of particle hash_grid_point_id(grid, tid); count[tid] = how many."""
+                            count_max: wp.array(dtype=wp.int32), owner: wp.array(dtype=wp.int32),
+                            x_ref: wp.array(dtype=vec3), h_ref: wp.array(dtype=Real),
+                            build_count: wp.array(dtype=wp.int32)):
+        """If ``rebuild[0]``: nbr[c, tid] = c-th neighbour (r < 2 h_ij + skin) of particle
+        owner[tid] = hash_grid_point_id(grid, tid); count[tid] = how many; x_ref, h_ref = x, h."""
+        if rebuild[0] == 0:
+            return
         tid = wp.tid()
+        if tid == 0:
+            build_count[0] = build_count[0] + 1
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
         hi = h[i]
         capacity = nbr.shape[0]
         c = int(0)
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
+        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0] + skin):
             if j != i:
                 hij = Real(0.5) * (hi + h[j])  # the same expressions as the pair loops' tests
                 r = wp.length(xi - x[j])
-                if r < Real(SUPPORT) * hij and r > Real(0.0):
+                if r < Real(SUPPORT) * hij + skin and r > Real(0.0):
                     if c < capacity:
                         nbr[c, tid] = j
                     c += 1
         count[tid] = c
+        owner[tid] = i
+        x_ref[i] = xi
+        h_ref[i] = hi
         wp.atomic_max(count_max, 0, c)
 
-    return SimpleNamespace(build_neighbor_list=build_neighbor_list, listed=listed)
+    @wp.kernel(module=M)
+    def list_stale(x: wp.array(dtype=vec3), h: wp.array(dtype=Real), x_ref: wp.array(dtype=vec3),
+                   h_ref: wp.array(dtype=Real), skin: Real,
+                   # outputs
+                   rebuild: wp.array(dtype=wp.int32)):
+        """rebuild[0] = 1 if particle i has used up the skin: 2 |x_i - x_ref,i| + 2 max(h_i - h_ref,i, 0) > skin."""
+        i = wp.tid()
+        used = Real(2.0) * wp.length(x[i] - x_ref[i]) + Real(SUPPORT) * wp.max(h[i] - h_ref[i], Real(0.0))
+        if used > skin:
+            rebuild[0] = 1  # every writer stores the same value
+
+    return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale, listed=listed,
+                           list_particle=list_particle)

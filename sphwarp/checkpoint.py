@@ -165,6 +165,7 @@ def restore(sim, data: dict, source="checkpoint") -> dict:
     other = sim._states[1] if sim._states[0] is sim.state else sim._states[0]
     other.copy_from(sim.state)
     sim.stepper.build_neighbor_grid(sim.state.position)  # the grid of the restored positions
+    sim.stepper.refresh_neighbor_list()  # and a list built from them at the next step
     if hasattr(sim, "forget_order"):
         sim.forget_order()  # model.order came back with the state
     return dict(data.get("run", {}))

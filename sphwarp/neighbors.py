@@ -45,10 +45,12 @@ class NeighborGrid:
         n: number of particles.
         precision: "float32" or "float64" (the grid's coordinate type).
         list_capacity: neighbours stored per particle (0: no list, loops scan the grid).
+        skin: the Verlet skin in m (0: the list is rebuilt at every evaluation; see
+            kernels/neighbor_list.py). ``cell_size`` should include it.
     """
 
     def __init__(self, dimension: int, cell_size: float, grid_cells: int, n: int, precision: str, device,
-                 list_capacity: int = 0):
+                 list_capacity: int = 0, skin: float = 0.0):
         total = grid_cells ** 3
         if dimension == 1:
             dims = (total, 1, 1)
@@ -66,6 +68,14 @@ class NeighborGrid:
         self.kernels = neighbor_list_kernels.build(precision)
         self.count = wp.zeros(n, dtype=wp.int32, device=device)
         self.count_max = wp.zeros(1, dtype=wp.int32, device=device)
+        self.skin = float(skin)
+        real = wp.float32 if precision == "float32" else wp.float64
+        self._real = real
+        self.owner = wp.zeros(n, dtype=wp.int32, device=device)
+        self.x_ref = wp.zeros(n, dtype=wp.types.vector(3, real), device=device)
+        self.h_ref = wp.zeros(n, dtype=real, device=device)
+        self.rebuild = wp.ones(1, dtype=wp.int32, device=device)  # the next build_list builds
+        self.build_count = wp.zeros(1, dtype=wp.int32, device=device)  # list builds so far (diagnostics)
         self.nbr = None
         self._allocate(list_capacity)
 
@@ -87,16 +97,39 @@ class NeighborGrid:
         self.grid.build(positions, self.cell_size)
 
     def build_list(self, positions: wp.array, h: wp.array, h_max: wp.array) -> None:
-        """The neighbour list for the grid last built from ``positions`` (no host synchronisation)."""
+        """The neighbour list for the grid last built from ``positions`` (no host synchronisation).
+        Without a skin it is built every time; with one, only when the host asked for it
+        (:meth:`force_rebuild`) or a particle has used up the skin (kernels/neighbor_list.py)."""
         if self.capacity <= 0:
             return
-        self.count_max.zero_()
-        wp.launch(self.kernels.build_neighbor_list, dim=self.n, inputs=[self.grid.id, positions, h, h_max],
-                  outputs=[self.nbr, self.count, self.count_max], device=self.device)
+        K = self.kernels
+        if self.skin <= 0.0:
+            self.count_max.zero_()
+        else:
+            wp.launch(K.list_stale, dim=self.n, inputs=[positions, h, self.x_ref, self.h_ref, self._real(self.skin)],
+                      outputs=[self.rebuild], device=self.device)
+        wp.launch(K.build_neighbor_list, dim=self.n,
+                  inputs=[self.grid.id, positions, h, h_max, self._real(self.skin), self.rebuild],
+                  outputs=[self.nbr, self.count, self.count_max, self.owner, self.x_ref, self.h_ref,
+                           self.build_count],
+                  device=self.device)
+        if self.skin > 0.0:
+            self.rebuild.zero_()
+
+    def force_rebuild(self) -> None:
+        """Make the next :meth:`build_list` build (between steps: at the start of a chunk, after a
+        reorder, a restore or a growth). ``largest_count`` then covers the builds since this call."""
+        if self.skin > 0.0 and self.capacity > 0:
+            self.rebuild.fill_(1)
+            self.count_max.zero_()
+
+    def list_builds(self) -> int:
+        """How many times the list has been built (one host synchronisation)."""
+        return int(self.build_count.numpy()[0])
 
     def list_args(self) -> dict:
         """The pair loops' neighbour-list arguments, by name."""
-        return {"nbr": self.nbr, "nbr_count": self.count, "nbr_capacity": self.capacity}
+        return {"nbr": self.nbr, "nbr_count": self.count, "nbr_capacity": self.capacity, "nbr_owner": self.owner}
 
     def largest_count(self) -> int:
         """The largest neighbour count of the last list build (one host synchronisation)."""
@@ -111,6 +144,7 @@ class NeighborGrid:
         if largest <= self.capacity:
             return False
         self._allocate(int(math.ceil(HEADROOM * largest)) + 4)
+        self.rebuild.fill_(1)
         return True
 
     @staticmethod

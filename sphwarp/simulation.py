@@ -123,6 +123,7 @@ class Simulation:
             artificial_stress=sph.artificial_stress if solid else 0.0,
             artificial_stress_exponent=sph.artificial_stress_exponent,
             damage=bool(self.flaws.thresholds.size > 0), reorder_interval=sph.reorder_interval,
+            neighbor_skin=sph.neighbor_skin,
             dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
         self.clock = Clock(self.precision, self.device)
@@ -296,7 +297,10 @@ class Simulation:
     use_cuda_graphs = True
 
     def step(self, n: int = 1) -> None:
-        """Take ``n`` steps (no host synchronisation in between)."""
+        """Take ``n`` steps (no host synchronisation in between). The neighbour list is rebuilt at
+        the first of them (a Verlet list is then kept while its skin lasts), so a run rebuilds on
+        the same steps whether or not it was interrupted and resumed between chunks."""
+        self.stepper.refresh_neighbor_list()
         if self.device.is_cuda and self.use_cuda_graphs:
             while n >= 2:
                 wp.capture_launch(self._step_pair_graph())

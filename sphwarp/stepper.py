@@ -7,8 +7,8 @@ Model switches (density by summation or continuity, adaptive h, strength, artifi
 gradient correction) are chosen here, when the stepper is built, never inside kernels.
 
 Order of one step: kick-drift (v, e; prescribed velocities applied) -> neighbour grid ->
-density (summation) -> neighbour list -> velocity gradient of the half-step velocity -> rho and S
-advanced a whole step, radial return (plasticity) -> EOS -> damage rate (flaw activation) ->
+density (summation) -> neighbour list (rebuilt when stale) -> velocity gradient of the half-step
+velocity -> rho and S advanced a whole step, radial return (plasticity) -> EOS -> damage rate (flaw activation) ->
 effective stress (-p I + S, damage) -> artificial stress -> momentum and energy (+ CFL signal)
 -> final kick of v, e -> damage growth -> next dt (kernels/integrate.py says why rho and S are
 advanced at the half step instead of kicked like v).
@@ -54,6 +54,7 @@ class StepperConfig:
     artificial_stress_exponent: float = 4.0  # n in f_ij^n
     damage: bool = False  # Grady-Kipp damage (some particle has flaws)
     neighbor_list: bool = True  # store the neighbours once per evaluation (kernels/neighbor_list.py)
+    neighbor_skin: float = 0.0  # Verlet skin of the list, as a fraction of 2 h_max (0: rebuilt every step)
     reorder_interval: int = 0  # steps between reorderings of the particles by cell (0: never)
 
 
@@ -112,10 +113,12 @@ class Stepper:
         # Adaptive h may grow past the grid's cell size; queries use the current h_max and stay
         # correct (they visit more cells), only slower.
         capacity = 0
+        skin = 0.0
         if config.neighbor_list:
-            capacity = NeighborGrid.initial_capacity(config.dimension, config.h_factor)
-        self.grid = NeighborGrid(config.dimension, 2.0 * h_max, config.grid_cells, n, precision, self.device,
-                                 list_capacity=capacity)
+            capacity = NeighborGrid.initial_capacity(config.dimension, config.h_factor * (1.0 + config.neighbor_skin))
+            skin = config.neighbor_skin * 2.0 * h_max
+        self.grid = NeighborGrid(config.dimension, 2.0 * h_max + skin, config.grid_cells, n, precision, self.device,
+                                 list_capacity=capacity, skin=skin)
         self.h_max = wp.array([h_max], dtype=T.Real, device=self.device)
         # Scratch: the predicted fields the rates are evaluated at, and the total stress.
         self.v_pred = wp.zeros(n, dtype=T.vec3, device=self.device)
@@ -135,6 +138,11 @@ class Stepper:
 
     def build_neighbor_list(self, x: wp.array, h: wp.array) -> None:
         self.grid.build_list(x, h, self.h_max)
+
+    def refresh_neighbor_list(self) -> None:
+        """Between steps: the next rate evaluation rebuilds the neighbour list (a Verlet list is
+        otherwise kept until its skin is used up). Called at the start of every chunk of steps."""
+        self.grid.force_rebuild()
 
     def grow_neighbor_list(self) -> bool:
         """Between steps (host synchronisation): enlarge the neighbour list if the last build
@@ -160,7 +168,7 @@ class Stepper:
     def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
         g = self.grid
         wp.launch(self.k_density.velocity_gradient, dim=self.n,
-                  inputs=[g.id, g.nbr, g.count, g.capacity, x, v, self.model.mass, rho, h, self.h_max, self.model.planes,
+                  inputs=[g.id, g.nbr, g.count, g.capacity, g.owner, x, v, self.model.mass, rho, h, self.h_max, self.model.planes,
                           int(self.config.gradient_correction), self.params],
                   outputs=[out.velocity_gradient, out.density_rate, self.correction], device=self.device)
 
@@ -208,7 +216,7 @@ class Stepper:
         m = self.model
         g = self.grid
         wp.launch(self.k_momentum.momentum_energy, dim=self.n,
-                  inputs=[g.id, g.nbr, g.count, g.capacity, x, v, m.mass, rho, h, self.h_max, sound_speed,
+                  inputs=[g.id, g.nbr, g.count, g.capacity, g.owner, x, v, m.mass, rho, h, self.h_max, sound_speed,
                           self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
                           m.art_offset,                          self.T.Real(self.config.artificial_stress_exponent),
                           int(self.config.artificial_stress > 0.0), int(self.config.gradient_correction),
@@ -248,6 +256,7 @@ class Stepper:
             wp.copy(m.flaw_offsets, offsets)
             wp.copy(m.flaw_thresholds, thresholds)
         self.reordered_at.fill_(step)
+        self.refresh_neighbor_list()  # the list's indices name the old slots
 
     def _buffer(self, key, dtype, size: int | None = None) -> wp.array:
         size = self.n if size is None else size
@@ -304,6 +313,7 @@ class Stepper:
 
     def initialize(self, state: State, clock: Clock) -> None:
         """Rates and the first dt at t = t0 (no field is advanced)."""
+        self.refresh_neighbor_list()
         self.evaluate_rates(state.position, state.velocity, state.velocity, state.internal_energy, clock, state,
                             advance=False)
         if self.grow_neighbor_list():  # the lattice estimate was short: evaluate again

@@ -71,7 +71,7 @@ def _neutral(name: str, arg_type, n: int, device):
         return wp.zeros(1, dtype=wp.float64, device=device)
     if name == "nbr":  # no stored neighbour list: the loops scan the hash grid
         return wp.zeros((0, n), dtype=wp.int32, device=device)
-    if name == "nbr_count":
+    if name in ("nbr_count", "nbr_owner"):
         return wp.zeros(n, dtype=wp.int32, device=device)
     if name == "nbr_capacity":
         return 0

@@ -156,6 +156,7 @@ class System:
             setattr(self, k, val.astype(T.np_dtype).astype(np.float64))
         self.material_id = rng.integers(0, 2, n).astype(np.int32)
         self.h_max = float(self.h.max())
+        self._rng = rng
 
     def set(self, **fields):
         for k, val in fields.items():
@@ -167,12 +168,26 @@ class System:
         return wp.array(val.astype(T.np_dtype), dtype=dtype, device=self.device)
 
     def grid(self, neighbors="grid"):
-        """(NeighborGrid built on x, x, the pair loops' neighbour arguments by name)."""
+        """(NeighborGrid built on x, x, the pair loops' neighbour arguments by name).
+        "skin": a Verlet list (skin 0.5 h_max) built at positions displaced by up to a fifth of
+        the skin, then used at x, with the grid rebuilt at x (as steps after a list build)."""
         x = self.arr("x")
-        g = NeighborGrid(self.d, 2.0 * self.h_max, 8, self.n, self.precision, self.device,
-                         list_capacity=0 if neighbors == "grid" else self.n)
-        g.build(x)
+        skin = 0.5 * self.h_max if neighbors == "skin" else 0.0
+        g = NeighborGrid(self.d, 2.0 * self.h_max + skin, 8, self.n, self.precision, self.device,
+                         list_capacity=0 if neighbors == "grid" else self.n, skin=skin)
         args = {"grid": g.id}
+        if neighbors == "skin":
+            shift = np.zeros((self.n, 3))
+            shift[:, :self.d] = self._rng.uniform(-1.0, 1.0, (self.n, self.d)) * 0.2 * skin / np.sqrt(self.d)
+            x_old = wp.array((self.x + shift).astype(self.T.np_dtype), dtype=self.T.vec3, device=self.device)
+            g.build(x_old)
+            g.build_list(x_old, self.arr("h"), self.h_max_array())
+            g.build(x)  # the grid follows every step; the list is kept
+            g.build_list(x, self.arr("h"), self.h_max_array())  # not stale: must not rebuild
+            assert g.list_builds() == 1
+            args.update(g.list_args())
+            return g, x, args
+        g.build(x)
         if neighbors != "grid":
             g.build_list(x, self.arr("h"), self.h_max_array())
             if neighbors == "short":  # room for fewer than the largest count: those particles scan
@@ -216,9 +231,10 @@ def dimension(request):
     return request.param
 
 
-@pytest.fixture(params=["grid", "list", "short"])
+@pytest.fixture(params=["grid", "list", "short", "skin"])
 def neighbors(request):
-    """How the pair loops find neighbours: grid scan, stored list, list too short for some."""
+    """How the pair loops find neighbours: grid scan, stored list, list too short for some,
+    a Verlet list built a little earlier (see System.grid)."""
     return request.param
 
 

@@ -6,6 +6,8 @@
 - A whole run with the list and without it (every loop scanning the grid) is bit-identical: the
   list stores the neighbours in the grid's visiting order, so every sum adds the same terms in
   the same order.
+- The Verlet list (a skin): exactly the pairs within 2 h_ij + skin, rebuilt when the skin is used
+  up and not before, and a run with it matches rebuilding every step to round-off.
 """
 
 import numpy as np
@@ -123,6 +125,7 @@ def test_run_with_and_without_list_bit_identical(tmp_path):
     import tomllib
 
     data = tomllib.loads(COLLIDE)
+    data["sph"]["neighbor_skin"] = 0.0  # a list rebuilt every step (a Verlet list sums in build order)
     runs = {}
     for mode in ("list", "grid"):
         sim = Simulation.from_dict(data, device="cpu")
@@ -135,3 +138,68 @@ def test_run_with_and_without_list_bit_identical(tmp_path):
     for k in runs["list"]:
         np.testing.assert_array_equal(runs["list"][k], runs["grid"][k], err_msg=k)
     assert np.abs(runs["list"]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
+
+
+@pytest.mark.parametrize("dimension", [1, 2, 3])
+def test_verlet_list_holds_the_pairs_within_the_skin(rng, dimension, precision, device):
+    """With a skin s the list holds exactly the pairs with r < 2 h_ij + s; ``list_stale`` asks for
+    a rebuild once some particle has 2 |x - x_build| + 2 max(h - h_build, 0) > s, and not before."""
+    T = real_types(precision)
+    x, h = random_system(rng, dimension)
+    x = x.astype(T.np_dtype).astype(np.float64)
+    h = h.astype(T.np_dtype).astype(np.float64)
+    n, skin = len(x), 0.4e-2
+    r = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    want = (r < h[:, None] + h[None, :] + skin) & (r > 0.0)
+    assert (want & ~(r < h[:, None] + h[None, :])).any()  # some pairs only within the skin
+    g = NeighborGrid(dimension, 2.0 * h.max() + skin, 8, n, precision, device, list_capacity=n, skin=skin)
+    xa = wp.array(x.astype(T.np_dtype), dtype=T.vec3, device=device)
+    ha = wp.array(h.astype(T.np_dtype), dtype=T.Real, device=device)
+    hmax = wp.array([h.max()], dtype=T.Real, device=device)
+    g.build(xa)
+    g.build_list(xa, ha, hmax)
+    owner, counts, nbr = g.owner.numpy(), g.counts(), g.nbr.numpy()
+    assert sorted(owner) == list(range(n))  # every particle owns one row
+    for tid, i in enumerate(owner):
+        assert set(nbr[: counts[tid], tid]) == set(np.flatnonzero(want[i])), i
+    assert g.list_builds() == 1
+
+    def moved(dx=0.0, dh=0.0, k=n // 2):
+        xm, hm = x.copy(), h.copy()
+        xm[k, 0] += dx
+        hm[k] += dh
+        before = g.list_builds()
+        g.build_list(wp.array(xm.astype(T.np_dtype), dtype=T.vec3, device=device),
+                     wp.array(hm.astype(T.np_dtype), dtype=T.Real, device=device), hmax)
+        return g.list_builds() - before
+
+    assert moved(dx=0.45 * skin) == 0 and moved(dh=0.45 * skin) == 0  # within the skin: kept
+    assert moved(dx=0.55 * skin) == 1  # used up: rebuilt (and x_build is now the moved position)
+    assert moved(dx=0.55 * skin) == 0
+    assert moved(dh=0.55 * skin) == 1
+    g.force_rebuild()
+    assert moved(dh=0.55 * skin) == 1  # the host asked for it
+
+
+def test_run_with_verlet_list_matches_the_rebuilt_list():
+    """The colliding blocks in float64: with a skin of 0.2 (2 h), the list kept while the skin
+    lasts, the states after 40 steps agree with rebuilding every step to 1e-10 (the sums add the
+    same terms, in another order); rebuilds happen at each chunk start and when the skin is used
+    up, fewer than once per step."""
+    import tomllib
+
+    data = tomllib.loads(COLLIDE)
+    data["simulation"]["precision"] = "float64"
+    runs, builds = {}, {}
+    for skin in (0.0, 0.2):
+        data["sph"]["neighbor_skin"] = skin
+        sim = Simulation.from_dict(data, device="cpu")
+        b0 = sim.stepper.grid.list_builds()
+        for _ in range(4):
+            sim.step(10)
+        builds[skin] = sim.stepper.grid.list_builds() - b0
+        runs[skin] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
+    assert builds[0.0] == 40 and 4 <= builds[0.2] < 40, builds
+    for k, ref in runs[0.0].items():
+        err = np.abs(runs[0.2][k] - ref).max() / np.abs(ref).max()
+        assert err < 1e-10, (k, err)

@@ -1,6 +1,7 @@
 """Solid-mechanics verification runs: colliding rubber rings (Gray, Monaghan & Swift 2001) and
-the copper Taylor bar, coarsened to fit the CPU suite (REFERENCES.md cases 5 and 7). The
-oscillating plate needs ~10^5 steps and runs on the GPU (tests/test_gpu_cases.py)."""
+the copper Taylor bar, coarsened to fit the CPU suite (REFERENCES.md cases 5 and 7), and the
+oscillating plate at H/dx = 10 for half a period (case 6; the default resolution needs ~10^5
+steps and runs on the GPU: tests/test_gpu_cases.py)."""
 
 import numpy as np
 import pytest
@@ -56,6 +57,42 @@ def test_rings_without_artificial_stress_show_the_tensile_instability():
     adjacent particles end up several smoothing lengths apart (measured 3.5 x 2h at 0.25 ms)."""
     r = rings(0.0, 2.5e-4)
     assert r["max_pair_separation_over_2h"] > 2.0, r
+
+
+def plate_period(dx: float, t_end: float = 0.3, device: str = "cpu", overrides=()) -> tuple[float, float]:
+    """(measured period, thin-plate period) from the tip displacement's zero crossings."""
+    sim = Simulation.from_file("scenarios/oscillating_plate.toml", device=device,
+                               overrides=[f"bodies.0.dx={dx}", f"simulation.t_end={t_end}", *overrides])
+    x0 = sim.field("position")
+    tip = x0[:, 0] > x0[:, 0].max() - 0.5 * dx
+    times = np.arange(0.002, t_end + 1e-9, 0.002)
+    y = []
+    for t in times:
+        sim.advance_to(t)
+        y.append(sim.field("position")[tip, 1].mean() - x0[tip, 1].mean())
+    y = np.array(y)
+    crossings = [times[i] - y[i] * (times[i + 1] - times[i]) / (y[i + 1] - y[i])
+                 for i in range(len(y) - 1) if y[i] * y[i + 1] < 0]
+    # displacement ~ A sin(omega t): zero crossings at T/2, T, 3T/2, ...
+    assert len(crossings) >= 1, y
+    period = 2.0 * crossings[0] if len(crossings) == 1 else 2.0 * float(np.mean(np.diff([0.0] + crossings)))
+    m = sim.materials[0]
+    H, L = 0.02, 0.2
+    k = 1.875 / L
+    omega = np.sqrt(m.youngs_modulus * H**2 * k**4 / (12 * m.rho0 * (1 - m.poisson_ratio**2)))
+    return period, 2 * np.pi / omega
+
+
+def test_oscillating_plate_half_period_coarse():
+    """The plate at H/dx = 10 (1,250 particles, to the first zero crossing of the tip, T/2). The
+    linearised SPH operator has +6.7 % at this resolution (benchmarks/plate_study.py --modal 10;
+    plane-strain FE of the continuum +0.45 %), and viscosity, amplitude and time integration add
+    under 1 %: the bound is 8 % (measured +6.9 %). Monaghan's form of the artificial stress
+    (epsilon = 0.3) gives +10.3 % here (+11.6 % over a whole period): this checks that the
+    consistent form leaves a smooth bending stress alone.
+    The default resolution (H/dx = 20, 5 % criterion) runs on CUDA (tests/test_gpu_cases.py)."""
+    period, theory = plate_period(2.0e-3, t_end=0.16)
+    assert 1.0 < period / theory < 1.08, period / theory
 
 
 def test_taylor_bar_mushrooms():
