@@ -138,6 +138,30 @@ def build(precision: str) -> SimpleNamespace:
             de = -Real(0.5) * wp.dot(vij, fs + fc)
         return fs + fc, de, av[1]
 
+    @wp.func(module=M)
+    def neighbour_terms(j: int, i: int, xi: vec3, vi: vec3, hi: Real, ti: mat33, ri: mat33, spi: Real, ofi: Real,
+                        ci: Real, rhoi: Real, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                        h: wp.array(dtype=Real), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                        sound_speed: wp.array(dtype=Real), stress_term: wp.array(dtype=mat33),
+                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
+                        art_offset: wp.array(dtype=Real), use_art_stress: int, art_n: Real, corrected: int,
+                        p: SPHParams):
+        """m_j times the pair terms of neighbour j of i, and |mu_ij|; zero outside the support
+        (grid candidates, and the pairs a Verlet list holds within its skin)."""
+        hij = Real(0.5) * (hi + h[j])
+        rij = xi - x[j]
+        r = wp.length(rij)
+        if j == i or r >= Real(SUPPORT) * hij or r <= Real(0.0):
+            return vec3(), Real(0.0), Real(0.0)
+        rj = mat33()
+        if use_art_stress != 0:
+            rj = art_stress[j]
+        force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
+                                     Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]), art_n,
+                                     corrected, ci, sound_speed[j], rhoi, rho[j], p)
+        mj = mass[j]
+        return mj * force, mj * de_j, mu
+
     @wp.kernel(module=M)
     def momentum_energy(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                         nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
@@ -175,37 +199,20 @@ def build(precision: str) -> SimpleNamespace:
         listed = nbr_listed(nbr_count, nbr_capacity, tid)
         if listed >= 0:  # the stored neighbour list (kernels/neighbor_list.py)
             for c in range(listed):
-                j = nbr[c, tid]
-                rij = xi - x[j]
-                hij = Real(0.5) * (hi + h[j])
-                if wp.length(rij) < Real(SUPPORT) * hij:  # a Verlet list also holds pairs within the skin
-                    rj = zero
-                    if use_art_stress != 0:
-                        rj = art_stress[j]
-                    force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
-                                                 Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]),
-                                                 art_n, corrected, ci, sound_speed[j], rhoi, rho[j], p)
-                    mj = mass[j]
-                    a += mj * force
-                    de += mj * de_j
-                    mu_max = wp.max(mu_max, mu)
+                da, dde, mu = neighbour_terms(nbr[c, tid], i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
+                                              rho, sound_speed, stress_term, art_stress, spacing, art_offset,
+                                              use_art_stress, art_n, corrected, p)
+                a += da
+                de += dde
+                mu_max = wp.max(mu_max, mu)
         else:
             for j in wp.hash_grid_query(grid, xi, radius):
-                if j != i:
-                    hij = Real(0.5) * (hi + h[j])
-                    rij = xi - x[j]
-                    r = wp.length(rij)
-                    if r < Real(SUPPORT) * hij and r > Real(0.0):
-                        rj = zero
-                        if use_art_stress != 0:
-                            rj = art_stress[j]
-                        force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
-                                                     Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]),
-                                                     art_n, corrected, ci, sound_speed[j], rhoi, rho[j], p)
-                        mj = mass[j]
-                        a += mj * force
-                        de += mj * de_j
-                        mu_max = wp.max(mu_max, mu)
+                da, dde, mu = neighbour_terms(j, i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
+                                              rho, sound_speed, stress_term, art_stress, spacing, art_offset,
+                                              use_art_stress, art_n, corrected, p)
+                a += da
+                de += dde
+                mu_max = wp.max(mu_max, mu)
         # mirror images across boundary planes (kernels/boundary.py)
         a_friction = vec3()
         for k in range(planes.shape[0]):
