@@ -9,6 +9,9 @@ captures the CUDA graph), particle-steps per second, a per-stage breakdown (one 
 a device synchronisation around every stage, graphs off), peak device memory and bytes per
 particle. A particle-step is one particle advanced by one full step (every rate evaluation the
 integrator needs: one, for the kick-drift-kick scheme). Prints a markdown table, writes JSON.
+``--search list,grid --skins 0.1,0`` compares the neighbour searches: the Verlet list (the
+default, skin 0.1 of 2h), the list rebuilt every step, and every pair loop scanning the grid;
+each timed run of ``--steps`` steps is one chunk (the list is rebuilt at its start), as in a run.
 """
 
 from __future__ import annotations
@@ -192,7 +195,8 @@ def main(argv=None) -> int:
     p.add_argument("--search", default="list", help="comma list of neighbour searches: list (stored list), grid "
                    "(every loop scans the hash grid)")
     p.add_argument("--cell-fractions", default="1", help="comma list of grid cell sizes in units of 2 h_max")
-    p.add_argument("--skins", default="0", help="comma list of Verlet skins of the list (fraction of 2 h)")
+    p.add_argument("--skins", default="0.1", help="comma list of Verlet skins of the list (fraction of 2 h; "
+                   "the scenario default is 0.1, 0 rebuilds it every step)")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "devices.json"))
     args = p.parse_args(argv)
     wp.init()

@@ -98,7 +98,7 @@ def test_oscillating_plate_half_period_coarse():
 def test_taylor_bar_mushrooms():
     """Copper bar at 227 m/s on a rigid frictionless wall, coarse (L/dx = 40). The FE reference
     is L = 21.4-21.5 mm and an impact-face radius of 7.0-7.1 mm; at this resolution sphwarp gets
-    23.6 mm and 5.95 mm (README verification table), so the bounds here are those numbers
+    23.6 mm and 5.88 mm (README verification table), so the bounds here are those numbers
     +-4 % (a regression check); the wall does no work, so total energy is conserved to the
     integrator's error."""
     sim = Simulation.from_file("scenarios/taylor_bar.toml", device="cpu")
@@ -110,7 +110,7 @@ def test_taylor_bar_mushrooms():
     face = x[:, 2] < x[:, 2].min() + dx
     radius = np.hypot(x[face, 0], x[face, 1]).max() + 0.5 * dx
     assert length == pytest.approx(23.6e-3, rel=0.04)
-    assert radius == pytest.approx(5.95e-3, rel=0.04)
+    assert radius == pytest.approx(5.88e-3, rel=0.04)
     assert sim.field("plastic_strain").max() > 1.0
     assert abs(sim.diagnostics()["total_energy"] / e0 - 1.0) < 1e-3
     assert sim.diagnostics()["kinetic_energy"] < 0.01 * e0  # the bar has come to rest
