@@ -22,6 +22,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from sphwarp.simulation import Simulation  # noqa: E402
 
 DEVICE = "cuda:0"
+OVERRIDES: list[str] = []  # --set KEY=VALUE, for the Nakamura-Fujiwara case
 
 
 #: Arrays for pictures, saved to OUT/fields.npz (the GPU machine has no matplotlib: plot them
@@ -140,9 +141,16 @@ def case_rod(out: Path) -> dict:
 def case_nakamura(out: Path) -> dict:
     from sphwarp.fragments import find_fragments
 
-    sim = Simulation.from_file(ROOT / "scenarios/nakamura_fujiwara.toml", device=DEVICE)
+    sim = Simulation.from_file(ROOT / "scenarios/nakamura_fujiwara.toml", device=DEVICE, overrides=OVERRIDES)
+    e0 = sim.diagnostics()["total_energy"]
+    print(f"nakamura: {sim.n_particles:,} particles", flush=True)
     t0 = time.perf_counter()
-    sim.advance_to(sim.scenario.simulation.t_end)
+    t_end = sim.scenario.simulation.t_end
+    for t in np.linspace(t_end / 6, t_end, 6):  # progress lines, in case the machine is taken back
+        sim.advance_to(t)
+        d = sim.diagnostics()
+        print(f"  t = {t * 1e6:.0f} us, step {sim.step_count}, wall {time.perf_counter() - t0:.1f} s, "
+              f"E/E0 - 1 = {d['total_energy'] / e0 - 1:.2e}", flush=True)
     wall = time.perf_counter() - t0
     target = sim.field("body_id") == 0
     fr = find_fragments(sim)
@@ -156,7 +164,8 @@ def case_nakamura(out: Path) -> dict:
            "fragments": fr.n_fragments, "largest_fraction_of_total": fr.largest_fraction,
            "largest_mass_fraction_of_target": float(fr.mass[0] / m_target) if fr.n_fragments else 0.0,
            "largest_speed": float(np.linalg.norm(fr.velocity[0])) if fr.n_fragments else None,
-           "mean_target_damage": float(sim.field("damage")[target].mean())}
+           "mean_target_damage": float(sim.field("damage")[target].mean()),
+           "energy_error": sim.diagnostics()["total_energy"] / e0 - 1, "overrides": OVERRIDES}
     print("nakamura", res, flush=True)
     return res
 
@@ -191,7 +200,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--cases", default=",".join(CASES))
     p.add_argument("--plot", action="store_true", help="only draw the PNGs of an earlier run's fields.npz")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="scenario override for the Nakamura-Fujiwara case (e.g. bodies.0.dx=1e-3)")
+    p.add_argument("--device", default=DEVICE)
     args = p.parse_args(argv)
+    OVERRIDES[:] = args.set
+    globals()["DEVICE"] = args.device
     out = Path(args.out)
     if args.plot:
         plot_fields(out)
