@@ -164,8 +164,8 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.kernel(module=M)
     def momentum_energy(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
-                        nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
-                        mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
+                        nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                        v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
                         h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
                         stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
                         materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
