@@ -78,6 +78,22 @@ def build(precision: str) -> SimpleNamespace:
         y[i] = y[i] + Real(dt[0]) * rate[i]
 
     @wp.kernel(module=M)
+    def advance_compensated(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=Real),
+                            # in-out
+                            y: wp.array(dtype=Real), carry: wp.array(dtype=Real)):
+        """y += dt rate with Kahan's compensated summation (Kahan 1965, CACM 8, 40; Higham 2002,
+        Accuracy and Stability of Numerical Algorithms, sec. 4.3): ``carry`` keeps the low-order
+        part each addition rounds off and feeds it back, so increments far below one ulp of y add
+        up. It matters for the density in float32: in a slow elastic problem (the oscillating
+        plate at H/dx = 40) drho per step is ~0.2 ulp of rho, which plain rounding drops."""
+        i = wp.tid()
+        yi = y[i]
+        inc = Real(dt[0]) * rate[i] - carry[i]
+        t = yi + inc
+        carry[i] = (t - yi) - inc
+        y[i] = t
+
+    @wp.kernel(module=M)
     def advance_tensor(dt: wp.array(dtype=wp.float64), rate: wp.array(dtype=mat33),
                        # in-out
                        y: wp.array(dtype=mat33)):

@@ -82,6 +82,8 @@ STATE_FIELDS: dict[str, tuple[str, str, str]] = {
     "acceleration": ("vector", "m/s^2", "dv/dt at the last rate evaluation"),
     "energy_rate": ("scalar", "W/kg", "de/dt at the last rate evaluation"),
     "density_rate": ("scalar", "kg/m^d/s", "drho/dt (continuity) at the last rate evaluation"),
+    "density_carry": ("scalar", "kg/m^d", "round-off carried by the compensated continuity update "
+                      "(kernels/integrate.py); not part of rho"),
     "stress_rate": ("tensor", "Pa/s", "dS/dt at the last rate evaluation"),
     "damage_rate": ("scalar", "1/s", "dD/dt at the last rate evaluation"),
     "velocity_gradient": ("tensor", "1/s", "L = grad v, L_ab = dv_a/dx_b"),

@@ -294,8 +294,8 @@ class Stepper:
         self.build_neighbor_list(x, h)
         self.eval_velocity_gradient(x, v_grad, rho, h, out)
         if advance and cfg.density == "continuity":
-            wp.launch(K.advance_scalar, dim=self.n, inputs=[clock.dt, out.density_rate], outputs=[out.density],
-                      device=self.device)
+            wp.launch(K.advance_compensated, dim=self.n, inputs=[clock.dt, out.density_rate],
+                      outputs=[out.density, out.density_carry], device=self.device)
         S = out.deviatoric_stress
         if cfg.strength:
             self.eval_stress_rate(out.velocity_gradient, S, out)
@@ -336,6 +336,7 @@ class Stepper:
         # rho_n, S_n, h, D_n, flaws and plastic strain carry over; rho and S are advanced inside
         # evaluate_rates (at the half step), damage once after the rates (kernels/damage.py).
         wp.copy(state_out.density, state_in.density)
+        wp.copy(state_out.density_carry, state_in.density_carry)
         wp.copy(state_out.smoothing_length, state_in.smoothing_length)
         wp.copy(state_out.deviatoric_stress, state_in.deviatoric_stress)
         wp.copy(state_out.damage, state_in.damage)

@@ -142,6 +142,31 @@ def test_final_kick_and_advance(kind, precision, device, rng, launch):
     close(as_np(y_arr), y + factor * dt * rate, precision, f"y += {factor} dt rate")
 
 
+def test_compensated_advance_keeps_sub_ulp_increments(precision, device, launch):
+    """The continuity update adds dt drho/dt with Kahan compensation: 10^4 increments of 1e-5 to
+    rho = 1000 (each 0.16 ulp in float32, which plain rounding drops: rho stays 1000) sum to
+    1000.1 within one ulp; the carry stays below one ulp. Rates vary, as in a run."""
+    T = real_types(precision)
+    K = integrate_kernels.build(precision)
+    n, steps = 4, 10000
+    rates = np.array([1.0e-5, -1.0e-5, 3.0e-6, 2.5e-5])
+    y0 = 1000.0
+    y = wp.array(np.full(n, y0, dtype=T.np_dtype), dtype=T.Real, device=device)
+    plain = wp.array(np.full(n, y0, dtype=T.np_dtype), dtype=T.Real, device=device)
+    carry = wp.zeros(n, dtype=T.Real, device=device)
+    dt = wp.array([1.0], dtype=wp.float64, device=device)
+    for k in range(steps):
+        r = wp.array((rates * (1.0 + 0.1 * np.sin(k))).astype(T.np_dtype), dtype=T.Real, device=device)
+        launch(K.advance_compensated, n, device, dt=dt, rate=r, y=y, carry=carry)
+        launch(K.advance_scalar, n, device, dt=dt, rate=r, y=plain)
+    exact = y0 + sum(rates * (1.0 + 0.1 * np.sin(k)) for k in range(steps))  # float64 reference
+    ulp = np.spacing(np.float32(y0) if precision == "float32" else y0)
+    assert np.max(np.abs(as_np(y) - exact)) <= ulp, (as_np(y), exact)
+    assert np.max(np.abs(as_np(carry))) <= ulp
+    if precision == "float32":
+        assert np.max(np.abs(as_np(plain) - exact)) > 10 * ulp  # what the compensation fixes
+
+
 def test_final_kick_vector_keeps_prescribed_velocity(precision, device, rng, launch):
     stepper, _, _ = tiny_system(precision, device, rng)
     T, K, n = stepper.T, stepper.k_integrate, stepper.n
