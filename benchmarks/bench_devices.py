@@ -234,8 +234,10 @@ def main(argv=None) -> int:
 def meta_info(argv) -> dict:
     import os
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    return {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit or os.environ.get("SPHWARP_COMMIT"),
+    # SPHWARP_COMMIT first: a copied working tree (the device machine) may carry a stale .git
+    commit = os.environ.get("SPHWARP_COMMIT") or subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    return {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit,
             "warp": wp.__version__, "python": platform.python_version(), "command": " ".join(sys.argv),
             "scenario": str(SCENARIO.name)}
 

@@ -44,7 +44,7 @@ def rings(artificial_stress, t_end, dx=1.5e-3):
 def test_rings_with_artificial_stress_bounce_and_separate_intact():
     """Intact: no pair of initially adjacent particles (< 1.5 dx) of a ring ever separates
     beyond 2h (a crack or a clump would); bounce: each ring's centre-of-mass velocity has
-    reversed; separate: a gap has opened; total energy within 2 % (measured 4e-5)."""
+    reversed; separate: a gap has opened; total energy within 2 % (measured 0.77 x 2h, 5e-5)."""
     r = rings(0.3, 3.6e-4)
     assert r["max_pair_separation_over_2h"] < 1.0, r
     assert r["vcom"][0] < -100.0 and r["vcom"][1] > 100.0, r  # started at +-237.9 m/s
@@ -54,7 +54,7 @@ def test_rings_with_artificial_stress_bounce_and_separate_intact():
 
 def test_rings_without_artificial_stress_show_the_tensile_instability():
     """Without it, particles clump and the rings fragment (Gray et al. 2001, fig. 6): initially
-    adjacent particles end up several smoothing lengths apart (measured 3.5 x 2h at 0.25 ms)."""
+    adjacent particles end up several smoothing lengths apart (measured 3.7 x 2h at 0.25 ms)."""
     r = rings(0.0, 2.5e-4)
     assert r["max_pair_separation_over_2h"] > 2.0, r
 
