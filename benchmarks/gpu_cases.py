@@ -51,6 +51,12 @@ def plot_fields(out: Path) -> None:
         fig, ax = plt.subplots(figsize=(8, 5))
         sc = ax.scatter(x[:, 0], x[:, 1], c=c, s=0.5, cmap=cmap, vmin=float(vmin) if vmin else None,
                         vmax=float(vmax) if vmax else None)
+        # frame the bulk: the 0.5-99.5 % range of each axis, so a few far-flung particles
+        # (projectile jets) do not shrink the body to a dot
+        lo, hi = np.percentile(x, 0.5, axis=0), np.percentile(x, 99.5, axis=0)
+        pad = 0.05 * (hi - lo).max()
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
         ax.set_aspect("equal")
         ax.set_title(title)
         fig.colorbar(sc, ax=ax, label=label)
