@@ -62,7 +62,7 @@ def crossings_period(times: np.ndarray, y: np.ndarray) -> tuple[float, list[floa
 
 
 def run(dx: float, overrides: list[str], t_end: float, device: str, freeze_clamp: bool = False,
-        sample: float = 0.002, save: str = "") -> dict:
+        sample: float = 0.002, save: str = "", progress: int = 0) -> dict:
     import warp as wp
 
     from sphwarp.simulation import Simulation
@@ -95,6 +95,9 @@ def run(dx: float, overrides: list[str], t_end: float, device: str, freeze_clamp
     for t in times:
         sim.advance_to(t)
         y.append(sim.field("position")[tip, 1].mean() - x0[tip, 1].mean())
+        if progress and len(y) % progress == 0:  # a run cut short still shows its crossings
+            print(f"  t={t:.3f} s tip_y={y[-1]:+.4e} m steps={int(sim.clock.read()['step'])} "
+                  f"wall={time.time() - t0:.0f} s", flush=True)
     y = np.array(y)
     wall = time.time() - t0
     if save:  # the final particle state, for pictures and diagnosis
@@ -228,6 +231,8 @@ def main(argv=None) -> int:
     ap.add_argument("--label", default="")
     ap.add_argument("--json", default="")
     ap.add_argument("--freeze-clamp-stress", action="store_true")
+    ap.add_argument("--progress", type=int, default=0, metavar="K",
+                    help="print the tip displacement every K samples (of 2 ms)")
     ap.add_argument("--save", default="", help="write the final particle state to this .npz")
     ap.add_argument("--fe", action="store_true", help="plane-strain FE reference period, then exit")
     ap.add_argument("--modal", type=float, nargs="+", metavar="H_DX", help="linearised SPH at these H/dx, then exit")
@@ -252,7 +257,7 @@ def main(argv=None) -> int:
             print(f"linearised SPH H/dx={hdx:g} {a.kernel} h={a.h_factor:g}dx L={a.length:g}: "
                   f"T1 = {T:.4f} s ({T / T0 - 1:+.2%} vs thin plate {T0:.4f} s)", flush=True)
         return 0
-    r = run(a.dx, a.set, a.t_end, a.device, a.freeze_clamp_stress, save=a.save)
+    r = run(a.dx, a.set, a.t_end, a.device, a.freeze_clamp_stress, save=a.save, progress=a.progress)
     r["label"] = a.label
     print(f"{a.label or 'plate'}: H/dx={r['H_dx']:g} n={r['n']} steps={r['steps']} period={r['period']:.4f} s "
           f"theory={r['theory']:.4f} s error={r['error']:+.1%} amp={r['amplitude']*1e3:.2f} mm "
