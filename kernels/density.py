@@ -66,12 +66,18 @@ def build(precision: str) -> SimpleNamespace:
     @wp.func(module=M)
     def gradient_terms(rij: vec3, hij: Real, vol: Real, vji: vec3, corrected: int, p: SPHParams):
         """One neighbour's (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij and, if ``corrected``, its
-        (m_j/rho_j) (x_i - x_j) (x) grad_i W_ij (the negative of its moment-matrix term)."""
-        gw = K.kernel_gradient(rij, wp.length(rij), hij, p)
+        (m_j/rho_j) (x_i - x_j) (x) grad_i W_ij (the negative of its moment-matrix term); zero
+        outside the pair's support 2 h_ij and for a coincident pair. Both neighbour loops (the
+        stored list, which also holds pairs within the skin, and the grid scan) call this."""
+        r = wp.length(rij)
+        dL = mat33()
         dM = mat33()
-        if corrected != 0:
-            dM = vol * wp.outer(rij, gw)
-        return vol * wp.outer(vji, gw), dM
+        if r < Real(SUPPORT) * hij and r > Real(0.0):
+            gw = K.kernel_gradient(rij, r, hij, p)
+            dL = vol * wp.outer(vji, gw)
+            if corrected != 0:
+                dM = vol * wp.outer(rij, gw)
+        return dL, dM
 
     @wp.kernel(module=M)
     def velocity_gradient(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -96,36 +102,27 @@ def build(precision: str) -> SimpleNamespace:
         if listed >= 0:  # the stored neighbour list (kernels/neighbor_list.py)
             for c in range(listed):
                 j = nbr[c, tid]
-                rij = xi - x[j]
-                hij = Real(0.5) * (hi + h[j])
-                if wp.length(rij) < Real(SUPPORT) * hij:  # a Verlet list also holds pairs within the skin
-                    dL, dM = gradient_terms(rij, hij, mass[j] / rho[j], v[j] - vi, corrected, p)
-                    L += dL
-                    Mc -= dM
+                dL, dM = gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi, corrected, p)
+                L += dL
+                Mc -= dM
         else:
             for j in wp.hash_grid_query(grid, xi, radius):
                 if j != i:
-                    hij = Real(0.5) * (hi + h[j])
-                    rij = xi - x[j]
-                    r = wp.length(rij)
-                    if r < Real(SUPPORT) * hij and r > Real(0.0):
-                        dL, dM = gradient_terms(rij, hij, mass[j] / rho[j], v[j] - vi, corrected, p)
-                        L += dL
-                        Mc -= dM
+                    dL, dM = gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi,
+                                            corrected, p)
+                    L += dL
+                    Mc -= dM
         for k in range(planes.shape[0]):
             plane = planes[k]
             if B.plane_distance(plane, xi) < radius:
                 P = B.reflection(plane)
                 q = B.mirror_point(plane, xi)
                 for j in wp.hash_grid_query(grid, q, radius):
-                    hij = Real(0.5) * (hi + h[j])
                     # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
-                    rij = P @ (q - x[j])
-                    r = wp.length(rij)
-                    if r < Real(SUPPORT) * hij and r > Real(0.0):
-                        dL, dM = gradient_terms(rij, hij, mass[j] / rho[j], P @ v[j] - vi, corrected, p)
-                        L += dL
-                        Mc -= dM
+                    dL, dM = gradient_terms(P @ (q - x[j]), Real(0.5) * (hi + h[j]), mass[j] / rho[j],
+                                            P @ v[j] - vi, corrected, p)
+                    L += dL
+                    Mc -= dM
         if corrected != 0:
             if p.dimension < 3:
                 Mc[2, 2] = Real(1.0)
