@@ -44,28 +44,19 @@ def build(precision: str) -> SimpleNamespace:
     growth = DT_GROWTH
 
     @wp.kernel(module=M)
-    def kick_drift_positions(dt: wp.array(dtype=wp.float64), x: wp.array(dtype=vec3), x_carry: wp.array(dtype=vec3),
-                             v: wp.array(dtype=vec3), accel: wp.array(dtype=vec3),
-                             constraint_mask: wp.array(dtype=vec3), constraint_velocity: wp.array(dtype=vec3),
+    def kick_drift_positions(dt: wp.array(dtype=wp.float64), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                             accel: wp.array(dtype=vec3), constraint_mask: wp.array(dtype=vec3),
+                             constraint_velocity: wp.array(dtype=vec3),
                              # outputs
-                             x_new: wp.array(dtype=vec3), x_carry_new: wp.array(dtype=vec3),
-                             v_half: wp.array(dtype=vec3), v_pred: wp.array(dtype=vec3)):
-        """Half kick and drift; prescribed velocity components (kernels/boundary.py) override.
-
-        The drift is Kahan-compensated like the density (``advance_compensated``): in float32 a
-        particle 0.1 m from the origin moves by less than one ulp (7e-9 m) per step wherever
-        |v| dt is that small (near a clamp, in a slow elastic problem), and plain rounding then
-        loses or biases its displacement."""
+                             x_new: wp.array(dtype=vec3), v_half: wp.array(dtype=vec3),
+                             v_pred: wp.array(dtype=vec3)):
+        """Half kick and drift; prescribed velocity components (kernels/boundary.py) override."""
         i = wp.tid()
         d = Real(dt[0])
         m = constraint_mask[i]
         c = constraint_velocity[i]
         vh = Bd.constrain(v[i] + (Real(0.5) * d) * accel[i], m, c)
-        xi = x[i]
-        inc = d * vh - x_carry[i]
-        t = xi + inc
-        x_carry_new[i] = (t - xi) - inc
-        x_new[i] = t
+        x_new[i] = x[i] + d * vh
         v_half[i] = vh
         v_pred[i] = Bd.constrain(v[i] + d * accel[i], m, c)
 

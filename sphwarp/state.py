@@ -69,8 +69,6 @@ class Model:
 #: State fields: name -> (kind, unit, description). kind is scalar, vector or tensor.
 STATE_FIELDS: dict[str, tuple[str, str, str]] = {
     "position": ("vector", "m", "particle position x"),
-    "position_carry": ("vector", "m", "round-off carried by the compensated drift (kernels/integrate.py); "
-                       "not part of x"),
     "velocity": ("vector", "m/s", "particle velocity v"),
     "density": ("scalar", "kg/m^d", "mass density rho"),
     "internal_energy": ("scalar", "J/kg", "specific internal energy e"),

@@ -327,11 +327,10 @@ class Stepper:
         dev, n = self.device, self.n
         cfg = self.config
         m = self.model
-        wp.launch(K.kick_drift_positions, dim=n, inputs=[clock.dt, state_in.position, state_in.position_carry,
-                                                        state_in.velocity, state_in.acceleration,
-                                                        m.constraint_mask, m.constraint_velocity],
-                  outputs=[state_out.position, state_out.position_carry, state_out.velocity, self.v_pred],
-                  device=dev)
+        wp.launch(K.kick_drift_positions, dim=n, inputs=[clock.dt, state_in.position, state_in.velocity,
+                                                        state_in.acceleration, m.constraint_mask,
+                                                        m.constraint_velocity],
+                  outputs=[state_out.position, state_out.velocity, self.v_pred], device=dev)
         wp.launch(K.kick_scalar, dim=n, inputs=[clock.dt, state_in.internal_energy, state_in.energy_rate],
                   outputs=[state_out.internal_energy, self.e_pred], device=dev)
         # rho_n, S_n, h, D_n, flaws and plastic strain carry over; rho and S are advanced inside

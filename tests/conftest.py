@@ -63,8 +63,7 @@ def _neutral(name: str, arg_type, n: int, device):
         return 0
     if name == "art_n":
         return 4.0
-    if name in ("art_stress", "art_offset", "constraint_mask", "constraint_velocity", "correction",
-                "x_carry", "x_carry_new"):
+    if name in ("art_stress", "art_offset", "constraint_mask", "constraint_velocity", "correction"):
         return wp.zeros(n, dtype=arg_type.dtype, device=device)
     if name == "spacing":
         return wp.ones(n, dtype=arg_type.dtype, device=device)

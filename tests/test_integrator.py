@@ -167,35 +167,6 @@ def test_compensated_advance_keeps_sub_ulp_increments(precision, device, launch)
         assert np.max(np.abs(as_np(plain) - exact)) > 10 * ulp  # what the compensation fixes
 
 
-def test_compensated_drift_keeps_sub_ulp_displacements(precision, device, launch):
-    """The drift x += dt v_half is Kahan-compensated: particles at 0.1 m moving 1.5e-9 m per step
-    (0.2 ulp of 0.1 in float32, dropped by plain rounding) travel 1e4 steps x 1.5e-9 m within
-    one ulp of the float64 sum, in every component; the carry stays below one ulp."""
-    T = real_types(precision)
-    K = integrate_kernels.build(precision)
-    n, steps = 3, 10000
-    x0 = np.array([[0.1, -0.1, 0.07], [0.12, 0.1, -0.09], [0.1, 0.1, 0.1]])
-    v = np.array([[1.5e-9, -1.0e-9, 2.0e-9], [-1.2e-9, 0.4e-9, 1.0e-9], [0.0, 3.0e-10, -2.5e-9]])
-    vec = lambda y: wp.array(np.asarray(y, dtype=T.np_dtype), dtype=T.vec3, device=device)  # noqa: E731
-    x, x_new, carry, carry_new = vec(x0), vec(x0), vec(np.zeros((n, 3))), vec(np.zeros((n, 3)))
-    plain, plain_new, junk = vec(x0), vec(x0), vec(np.zeros((n, 3)))
-    vh, vp = vec(np.zeros((n, 3))), vec(np.zeros((n, 3)))
-    dt = wp.array([1.0], dtype=wp.float64, device=device)
-    vel, acc = vec(v), vec(np.zeros((n, 3)))
-    for _ in range(steps):
-        launch(K.kick_drift_positions, n, device, dt=dt, x=x, x_carry=carry, v=vel, accel=acc, x_new=x_new,
-               x_carry_new=carry_new, v_half=vh, v_pred=vp)
-        launch(K.kick_drift_positions, n, device, dt=dt, x=plain, v=vel, accel=acc, x_new=plain_new,
-               x_carry_new=junk, v_half=vh, v_pred=vp)  # no carry: plain rounding
-        x, x_new, carry, carry_new, plain, plain_new = x_new, x, carry_new, carry, plain_new, plain
-    exact = np.asarray(x0, dtype=T.np_dtype).astype(np.float64) + steps * np.asarray(v, dtype=T.np_dtype)
-    ulp = np.spacing(np.abs(exact).astype(T.np_dtype)).astype(np.float64)
-    assert np.all(np.abs(as_np(x) - exact) <= ulp), (as_np(x) - exact) / ulp
-    assert np.all(np.abs(as_np(carry)) <= ulp)
-    if precision == "float32":
-        assert np.max(np.abs(as_np(plain) - exact) / ulp) > 10  # what the compensation fixes
-
-
 def test_final_kick_vector_keeps_prescribed_velocity(precision, device, rng, launch):
     stepper, _, _ = tiny_system(precision, device, rng)
     T, K, n = stepper.T, stepper.k_integrate, stepper.n
