@@ -36,6 +36,22 @@ stays. ``lattice_weights`` evaluates f^n and r W' at lattice offsets for c. Boun
 (kernels/boundary.py) take part as neighbours, and walls with friction add the Coulomb term of
 kernels/boundary.py.
 
+Hourglass viscosity (``hourglass`` = zeta > 0; off by default). The corrected SPH gradient, like
+nodal integration in finite elements, has particle-scale zero-energy modes: a checkerboard
+velocity field has (nearly) no velocity gradient at the particles, so it raises no stress to
+resist it, and a stressed body can feed it (the 2D plate at H/dx = 40 grows checkerboard patches
+along its neutral axis from round-off). Following the idea of Flanagan & Belytschko's viscous
+hourglass control (1981, IJNME 17, 679) and Ganzenmueller's SPH hourglass control (2015, CMAME
+286, 87), which penalise what the particle's own gradient does not explain, the pair term gets
+    F_ij = -zeta cbar_ij h_ij / rhobar_ij (F_ij/r_ij) (v_ij - (L_i + L_j)/2 r_ij),
+with F_ij/r_ij = -grad_i W_ij . r_ij / r_ij^2 >= 0 and L the (corrected) velocity gradient of
+kernels/density.py: a Laplacian-type viscosity (Morris et al. 1997, J. Comput. Phys. 136, 214)
+of kinematic value zeta c h on the non-linear part of the velocity only, so a rigid rotation or
+any uniform strain rate feels nothing, at free surfaces too. It is antisymmetric and its work
+enters de/dt like the viscosity's, so momentum and energy stay conserved. L is that of the
+half-step velocity (the strain rate), v the predicted one: their linear parts differ by
+O(dt a), which the term sees as a small residual.
+
 Time step (Monaghan 1989, J. Comput. Phys. 82, 1, eq. 2.13 with the force criterion):
     dt_i = cfl min( h_i / (c_i + 0.6 (alpha c_i + beta max_j |mu_ij|)), sqrt(h_i / |a_i|) ),
 with c_i the longitudinal speed sqrt(c^2 + 4G/(3 rho)) for solids. The minimum over particles
@@ -109,15 +125,22 @@ def build(precision: str) -> SimpleNamespace:
     @wp.func(module=M)
     def pair_terms(rij: vec3, hij: Real, vij: vec3, ti: mat33, tj: mat33, ri: mat33, rj: mat33, use_art: int,
                    spacing_ij: Real, offset_ij: Real, art_n: Real, corrected: int, ci: Real, cj: Real,
-                   rhoi: Real, rhoj: Real, p: SPHParams):
+                   rhoi: Real, rhoj: Real, hg: Real, lbar: mat33, p: SPHParams):
         """Force per unit m_j on i (m/s^2 per kg), its energy term (W/kg per kg) and |mu_ij|.
         ``ti``, ``tj`` are sigma/rho^2 B of the two particles (B = I uncorrected), ``ri``, ``rj``
         their artificial-stress tensors, ``spacing_ij`` the mean initial spacing (m) and ``offset_ij``
-        the mean reference-lattice weight c subtracted from f^n (0: Monaghan's form)."""
+        the mean reference-lattice weight c subtracted from f^n (0: Monaghan's form). With
+        ``hg`` > 0, the hourglass viscosity acts on the part of v_ij that the mean velocity
+        gradient ``lbar`` = (L_i + L_j)/2 does not explain."""
         r = wp.length(rij)
         gw = K.kernel_gradient(rij, r, hij, p)
-        av = artificial_viscosity(vij, rij, r, hij, Real(0.5) * (ci + cj), Real(0.5) * (rhoi + rhoj), p)
+        cbar = Real(0.5) * (ci + cj)
+        rhobar = Real(0.5) * (rhoi + rhoj)
+        av = artificial_viscosity(vij, rij, r, hij, cbar, rhobar, p)
         fc = -av[0] * gw
+        if hg > Real(0.0):
+            # F_ij / r_ij = -(grad_i W_ij . r_ij) / r_ij^2 >= 0 (1/m^(d+2))
+            fc -= (hg * cbar * hij / rhobar * (-wp.dot(gw, rij) / (r * r))) * (vij - lbar @ rij)
         if use_art != 0:
             rsum = ri + rj
             # R is negative semi-definite: R_i + R_j = 0 iff its trace is 0 (no tension)
@@ -145,7 +168,7 @@ def build(precision: str) -> SimpleNamespace:
                         sound_speed: wp.array(dtype=Real), stress_term: wp.array(dtype=mat33),
                         art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
                         art_offset: wp.array(dtype=Real), use_art_stress: int, art_n: Real, corrected: int,
-                        p: SPHParams):
+                        hg: Real, li: mat33, hg_grad_v: wp.array(dtype=mat33), p: SPHParams):
         """m_j times the pair terms of neighbour j of i, and |mu_ij|; zero outside the support
         (grid candidates, and the pairs a Verlet list holds within its skin)."""
         hij = Real(0.5) * (hi + h[j])
@@ -156,9 +179,12 @@ def build(precision: str) -> SimpleNamespace:
         rj = mat33()
         if use_art_stress != 0:
             rj = art_stress[j]
+        lbar = mat33()
+        if hg > Real(0.0):
+            lbar = Real(0.5) * (li + hg_grad_v[j])
         force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
                                      Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]), art_n,
-                                     corrected, ci, sound_speed[j], rhoi, rho[j], p)
+                                     corrected, ci, sound_speed[j], rhoi, rho[j], hg, lbar, p)
         mj = mass[j]
         return mj * force, mj * de_j, mu
 
@@ -171,6 +197,7 @@ def build(precision: str) -> SimpleNamespace:
                         materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
                         art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
                         art_offset: wp.array(dtype=Real), art_n: Real, use_art_stress: int, corrected: int,
+                        hourglass: Real, hg_grad_v: wp.array(dtype=mat33),
                         dt: wp.array(dtype=wp.float64), p: SPHParams,
                         # outputs
                         accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
@@ -190,6 +217,9 @@ def build(precision: str) -> SimpleNamespace:
         ri = mat33()
         if use_art_stress != 0:
             ri = art_stress[i]
+        li = mat33()
+        if hourglass > Real(0.0):
+            li = hg_grad_v[i]
         radius = Real(SUPPORT) * h_max[0]
         a = vec3()
         de = Real(0.0)
@@ -201,7 +231,7 @@ def build(precision: str) -> SimpleNamespace:
             for c in range(listed):
                 da, dde, mu = neighbour_terms(nbr[c, tid], i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
                                               rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                              use_art_stress, art_n, corrected, p)
+                                              use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
                 a += da
                 de += dde
                 mu_max = wp.max(mu_max, mu)
@@ -209,7 +239,7 @@ def build(precision: str) -> SimpleNamespace:
             for j in wp.hash_grid_query(grid, xi, radius):
                 da, dde, mu = neighbour_terms(j, i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
                                               rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                              use_art_stress, art_n, corrected, p)
+                                              use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
                 a += da
                 de += dde
                 mu_max = wp.max(mu_max, mu)
@@ -230,9 +260,13 @@ def build(precision: str) -> SimpleNamespace:
                         if use_art_stress != 0:
                             rj = P @ art_stress[j] @ P
                         # the image's sigma/rho^2 B is P (sigma_j/rho_j^2 B_j) P, since P P = I
+                        lbar = zero
+                        if hourglass > Real(0.0):  # the image's gradient is P L_j P
+                            lbar = Real(0.5) * (li + P @ hg_grad_v[j] @ P)
                         force, de_j, mu = pair_terms(rij, hij, vi - P @ v[j], ti, P @ stress_term[j] @ P, ri, rj,
                                                      use_art_stress, Real(0.5) * (spi + spacing[j]),
-                                                     Real(0.5) * (ofi + art_offset[j]), art_n, corrected, ci, sound_speed[j], rhoi, rho[j], p)
+                                                     Real(0.5) * (ofi + art_offset[j]), art_n, corrected, ci,
+                                                     sound_speed[j], rhoi, rho[j], hourglass, lbar, p)
                         a_img += mass[j] * force
                         de += mass[j] * de_j
                         mu_max = wp.max(mu_max, mu)

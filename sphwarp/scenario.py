@@ -167,6 +167,9 @@ class SPHConfig(_Model):
                                            "field feels no artificial stress (false: Monaghan's form, which "
                                            "softens tension by c epsilon; c = 0.41 in 2D at h = 1.3 dx)")
     gradient_correction: bool = F(False, "-", "Randles-Libersky corrected velocity gradient (first-order consistent)")
+    hourglass: float = F(0.0, "-", "hourglass viscosity zeta: a viscosity of kinematic value zeta c h acting only on "
+                         "the part of each pair's velocity difference that the particles' mean velocity gradient "
+                         "does not explain (particle-scale, zero-energy modes; 0: off)", ge=0, le=0.5)
 
 
 # -------------------------------------------------------------------------------- materials

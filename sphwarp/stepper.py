@@ -50,6 +50,7 @@ class StepperConfig:
     dt_max: float = 1.0e30
     strength: bool = False  # evolve S (some material has a shear modulus)
     gradient_correction: bool = False  # Randles-Libersky corrected velocity gradient
+    hourglass: float = 0.0  # hourglass viscosity zeta (kernels/momentum_energy.py; 0: off)
     artificial_stress: float = 0.0  # Monaghan epsilon (0: off)
     artificial_stress_exponent: float = 4.0  # n in f_ij^n
     damage: bool = False  # Grady-Kipp damage (some particle has flaws)
@@ -220,7 +221,7 @@ class Stepper:
                           self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
                           m.art_offset,                          self.T.Real(self.config.artificial_stress_exponent),
                           int(self.config.artificial_stress > 0.0), int(self.config.gradient_correction),
-                          clock.dt, self.params],
+                          self.T.Real(self.config.hourglass), out.velocity_gradient, clock.dt, self.params],
                   outputs=[out.acceleration, out.energy_rate, clock.dt_signal], device=self.device)
 
     def choose_dt(self, clock: Clock) -> None:

@@ -61,6 +61,10 @@ def _neutral(name: str, arg_type, n: int, device):
         return wp.zeros(0, dtype=arg_type.dtype, device=device)
     if name in ("corrected", "use_art_stress"):
         return 0
+    if name == "hourglass":
+        return 0.0
+    if name == "hg_grad_v":
+        return wp.zeros(n, dtype=arg_type.dtype, device=device)
     if name == "art_n":
         return 4.0
     if name in ("art_stress", "art_offset", "constraint_mask", "constraint_velocity", "correction"):

@@ -509,11 +509,15 @@ def stress_term(s: System, sigma, correction=None):
 
 
 def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbors="grid", correction=None,
-                        art=None, **av):
+                        art=None, hourglass=None, **av):
     """The momentum-energy kernel on ``s``; with ``correction`` (B per particle), the corrected form;
-    with ``art`` (a dict of R, spacing, offset per particle and the exponent n), artificial stress."""
+    with ``art`` (a dict of R, spacing, offset per particle and the exponent n), artificial stress;
+    with ``hourglass`` (zeta, L per particle), the hourglass viscosity."""
     T = s.T
     g, x, nb = s.grid(neighbors)
+    if hourglass is not None:
+        nb = dict(nb, hourglass=hourglass[0],
+                  hg_grad_v=wp.array(hourglass[1].astype(T.np_dtype), dtype=T.mat33, device=s.device))
     if art is not None:
         nb = dict(nb, use_art_stress=1, art_n=art["n"],
                   art_stress=wp.array(art["R"].astype(T.np_dtype), dtype=T.mat33, device=s.device),
@@ -638,6 +642,82 @@ def test_artificial_stress_pair_term(rng, dimension, precision, device, neighbor
     assert_close(accel, want_a, precision, "accel with artificial stress")
     assert_close(de, want_de, precision, "de/dt with artificial stress")
     check_conservation(s, dict(ref, F=ref["F"] + Fa, accel=want_a), accel, de, precision)
+
+
+def np_hourglass(s: System, L, zeta):
+    """The hourglass viscosity's pair forces (kernels/momentum_energy.py docstring):
+    F_ij = -zeta cbar_ij h_ij / rhobar_ij (F_ij / r_ij) (v_ij - (L_i + L_j)/2 r_ij), with
+    F_ij / r_ij = -grad_i W_ij . r_ij / r_ij^2 >= 0."""
+    pr = s.pairs("cubic_spline")
+    rij, r, hij, grad = pr["rij"], pr["r"], pr["hij"], pr["grad"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f_over_r = np.where(pr["others"], -np.einsum("ija,ija->ij", grad, rij) / r ** 2, 0.0)
+    cbar = 0.5 * (s.c[:, None] + s.c[None, :])
+    rhobar = 0.5 * (s.rho[:, None] + s.rho[None, :])
+    vij = s.v[:, None, :] - s.v[None, :, :]
+    lbar = 0.5 * (L[:, None] + L[None, :])
+    dv = vij - np.einsum("ijab,ijb->ija", lbar, rij)
+    return -(zeta * cbar * hij / rhobar * f_over_r)[:, :, None] * dv, dv
+
+
+def random_velocity_gradients(rng, s: System, scale=5000.0):
+    L = np.zeros((s.n, 3, 3))
+    L[:, :s.d, :s.d] = rng.normal(0.0, scale, (s.n, s.d, s.d))
+    return L.astype(s.T.np_dtype).astype(np.float64)
+
+
+def test_hourglass_pair_term(rng, dimension, precision, device, neighbors, launch):
+    """The hourglass viscosity adds F_ij (np_hourglass) to the pair force and -1/2 m_j v_ij . F_ij
+    to de/dt, so momentum and total energy stay conserved to round-off; L_i random per particle
+    (the pair term only needs (L_i + L_j)/2)."""
+    s = System(rng, dimension, precision, device)
+    sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
+    L = random_velocity_gradients(rng, s)
+    zeta = 0.2
+    accel, de, _ = run_momentum_energy(s, sigma, launch, neighbors=neighbors, hourglass=(zeta, L))
+    ref = np_momentum_energy(s, sigma)
+    Fh, _ = np_hourglass(s, L, zeta)
+    assert np.abs(Fh).max() > 0.01 * np.abs(ref["F"]).max(), "the hourglass term is negligible"
+    vij = s.v[:, None, :] - s.v[None, :, :]
+    want_a = ref["accel"] + np.einsum("j,ija->ia", s.mass, Fh)
+    want_de = ref["de"] - 0.5 * np.einsum("j,ija,ija->i", s.mass, vij, Fh)
+    assert_close(accel, want_a, precision, "accel with hourglass viscosity")
+    assert_close(de, want_de, precision, "de/dt with hourglass viscosity")
+    check_conservation(s, dict(ref, F=ref["F"] + Fh, accel=want_a), accel, de, precision)
+
+
+def test_hourglass_spares_linear_fields_and_damps_checkerboards(rng, dimension, precision, device, launch):
+    """No stress, no viscosity: (1) a linear velocity field v = L0 x with L_i = L0 (any mix of
+    rotation and strain rate) gets no hourglass force at any particle, edges included (exact in
+    the pair term; round-off bound 1e-5 f32 / 1e-12 f64 of the force the same zeta exerts on (2));
+    (2) a checkerboard v = (-1)^(i) A added to it is pushed back: the power sum_i m_i v_i . a_i
+    is negative and is all turned into heat (sum m de/dt = -that)."""
+    s = System(rng, dimension, precision, device, velocity="rest")
+    d = dimension
+    L0 = np.zeros((3, 3))
+    L0[:d, :d] = rng.normal(0.0, 5000.0, (d, d))
+    L0 = L0.astype(s.T.np_dtype).astype(np.float64)
+    L = np.tile(L0, (s.n, 1, 1))
+    s.set(v=s.x @ L0.T)
+    zero = np.zeros((s.n, 3, 3))
+    av_off = dict(av_alpha=0.0, av_beta=0.0)
+    lin, _, _ = run_momentum_energy(s, zero, launch, hourglass=(0.2, L), **av_off)
+    parity = np.zeros((s.n, 3))
+    idx = np.indices(System.SHAPES[d]).reshape(d, -1).sum(axis=0)
+    parity[:, :d] = np.where(idx % 2 == 0, 1.0, -1.0)[:, None] * 5.0
+    linear_v = s.v.copy()
+    s.set(v=linear_v + parity)
+    checker, de, _ = run_momentum_energy(s, zero, launch, hourglass=(0.2, L), **av_off)
+    scale = np.abs(checker).max()
+    assert scale > 0.0
+    # rounding of v_ij - L0 r_ij in the kernel: a few ulps of |v| ~ 5000 |x| per pair
+    tol = {"float64": 1e-12, "float32": 1e-5}[precision]
+    assert np.abs(lin).max() <= tol * scale * (np.abs(linear_v).max() / 5.0), np.abs(lin).max() / scale
+    power = np.sum(s.mass[:, None] * parity * checker)
+    assert power < 0.0
+    total = np.sum(s.mass * (np.einsum("ia,ia->i", s.v, checker) + de))
+    assert abs(total) <= 1e-4 * abs(power) if precision == "float32" else abs(total) <= 1e-10 * abs(power)
+    assert np.sum(s.mass * de) > 0.0
 
 
 @pytest.mark.parametrize("lattice", ["cubic", "hexagonal"])
