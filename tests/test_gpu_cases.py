@@ -18,9 +18,9 @@ pytestmark = pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a 
 def test_oscillating_plate_period():
     """Thin-plate theory: T = 0.2540 s. Tolerance 5 % at the default H/dx = 20 (the issue's
     criterion); the error must also shrink at H/dx = 40. The linearised SPH operator's own error
-    is +2.5 % / +1.2 % at H/dx 20 / 40 (benchmarks/plate_study.py --modal). Measured on the CPU:
-    +4.1 % at 20 over the run; +2.5 % / +6.5 % at 20 / 40 to the first zero crossing, so the
-    second assertion fails as things stand (README, known gaps)."""
+    is +2.5 % / +1.2 % at H/dx 20 / 40 (benchmarks/plate_study.py --modal). Measured on the CPU
+    (float64, the scenario's precision, to the first zero crossing): +2.5 % at 20; at 40 +3.9 %
+    without the hourglass viscosity (checkerboard modes); with the scenario's 0.2 not yet measured."""
     coarse, theory = plate_period(1.0e-3, device="cuda:0")
     fine, _ = plate_period(0.5e-3, device="cuda:0")
     err_coarse, err_fine = abs(coarse / theory - 1), abs(fine / theory - 1)
