@@ -509,12 +509,14 @@ def stress_term(s: System, sigma, correction=None):
 
 
 def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbors="grid", correction=None,
-                        art=None, hourglass=None, **av):
+                        art=None, hourglass=None, planes=None, **av):
     """The momentum-energy kernel on ``s``; with ``correction`` (B per particle), the corrected form;
     with ``art`` (a dict of R, spacing, offset per particle and the exponent n), artificial stress;
     with ``hourglass`` (zeta, L per particle), the hourglass viscosity."""
     T = s.T
     g, x, nb = s.grid(neighbors)
+    if planes is not None:
+        nb = dict(nb, planes=planes)
     if hourglass is not None:
         nb = dict(nb, hourglass=hourglass[0],
                   hg_grad_v=wp.array(hourglass[1].astype(T.np_dtype), dtype=T.mat33, device=s.device))
@@ -718,6 +720,53 @@ def test_hourglass_spares_linear_fields_and_damps_checkerboards(rng, dimension, 
     total = np.sum(s.mass * (np.einsum("ia,ia->i", s.v, checker) + de))
     assert abs(total) <= 1e-4 * abs(power) if precision == "float32" else abs(total) <= 1e-10 * abs(power)
     assert np.sum(s.mass * de) > 0.0
+
+
+def test_mirror_plane_equals_explicit_images(rng, dimension, precision, device, launch):
+    """A symmetry plane (kernels/boundary.py) acts like the mirrored particles themselves: the
+    momentum-energy kernel with a plane n.x = x_min - 0.3 dx gives, on every particle, what it
+    gives without the plane on the system doubled by explicit images (x' = P x, v' = P v,
+    sigma' = P sigma P, R' = P R P, L' = P L P, scalars copied), with viscosity, artificial stress
+    and the hourglass viscosity on. Same tolerance as the pair tests (the sums differ in order)."""
+    from sphwarp.kernels import boundary as boundary_kernels
+
+    s = System(rng, dimension, precision, device)
+    d, T = dimension, s.T
+    sigma = s.stress().astype(T.np_dtype).astype(np.float64)
+    R = np.zeros((s.n, 3, 3))
+    for i in range(s.n):
+        a = rng.normal(size=(d, d))
+        R[i, :d, :d] = -(a @ a.T) * 1e3
+    R = R.astype(T.np_dtype).astype(np.float64)
+    L = random_velocity_gradients(rng, s)
+    normal = np.zeros(3)
+    normal[0] = 1.0
+    offset = float(s.x[:, 0].min() - 0.3 * DX)
+    Pm = np.eye(3) - 2.0 * np.outer(normal, normal)
+    Bd = boundary_kernels.build(precision)
+    plane = Bd.Plane()
+    plane.normal, plane.offset, plane.friction = T.vec3(*normal), offset, 0.0
+    spacing, art_offset = np.full(s.n, DX), np.full(s.n, 0.4)
+    art = {"R": R, "spacing": spacing, "offset": art_offset, "n": 4.0}
+    a_plane, de_plane, _ = run_momentum_energy(s, sigma, launch, art=art, hourglass=(0.2, L),
+                                               planes=wp.array([plane], dtype=Bd.Plane, device=device))
+    n = s.n
+    x_img = s.x - 2.0 * (s.x @ normal - offset)[:, None] * normal
+    assert np.linalg.norm(s.x[:, None] - x_img[None], axis=2).min() < 2.0 * s.h.min()  # images in range
+    s2 = System(rng, dimension, precision, device)
+    s2.n, s2.material_id, s2.h_max = 2 * n, np.concatenate([s.material_id, s.material_id]), s.h_max
+    s2.set(x=np.concatenate([s.x, x_img]), v=np.concatenate([s.v, s.v @ Pm]),
+           **{k: np.concatenate([getattr(s, k)] * 2) for k in ("h", "mass", "rho", "c")})
+    mirror = lambda t: Pm @ t @ Pm  # noqa: E731
+    art2 = {"R": np.concatenate([R, mirror(R)]), "spacing": np.concatenate([spacing] * 2),
+            "offset": np.concatenate([art_offset] * 2), "n": 4.0}
+    a_both, de_both, _ = run_momentum_energy(s2, np.concatenate([sigma, mirror(sigma)]), launch, art=art2,
+                                             hourglass=(0.2, np.concatenate([L, mirror(L)])))
+    assert_close(a_plane, a_both[:n], precision, "accel with a plane vs explicit images")
+    assert_close(de_plane, de_both[:n], precision, "de/dt with a plane vs explicit images")
+    # the plane matters: without it the accelerations differ
+    a_free, _, _ = run_momentum_energy(s, sigma, launch, art=art, hourglass=(0.2, L))
+    assert np.abs(a_free - a_plane).max() > 0.01 * np.abs(a_both[:n]).max()
 
 
 @pytest.mark.parametrize("lattice", ["cubic", "hexagonal"])
