@@ -20,7 +20,7 @@ def test_oscillating_plate_period():
     criterion); the error must also shrink at H/dx = 40. The linearised SPH operator's own error
     is +2.5 % / +1.2 % at H/dx 20 / 40 (benchmarks/plate_study.py --modal). Measured on the CPU
     (float64, the scenario's precision, to the first zero crossing): +2.5 % at 20; at 40 +3.9 %
-    without the hourglass viscosity (checkerboard modes), +3.1 % with the scenario's 0.2, so the
+    without the hourglass viscosity (checkerboard modes), +3.2 % with the scenario's 0.2, so the
     second assertion still fails (README, known gaps)."""
     coarse, theory = plate_period(1.0e-3, device="cuda:0")
     fine, _ = plate_period(0.5e-3, device="cuda:0")
