@@ -553,6 +553,18 @@ def check_conservation(s: System, ref, accel, de, precision):
     assert np.max(np.abs(np.einsum("i,ia->a", s.mass, ref["accel"]))) <= 1e-13 * pair_mag
 
 
+def check_with_extra_pair_force(s: System, ref, extra, accel, de, precision, what):
+    """The kernel's accel and de/dt equal the reference's plus an extra pair force F_ij (per unit
+    m_i m_j) whose work enters de/dt like the viscosity's (-1/2 m_j v_ij . F_ij); momentum and
+    energy stay conserved."""
+    vij = s.v[:, None, :] - s.v[None, :, :]
+    want_a = ref["accel"] + np.einsum("j,ija->ia", s.mass, extra)
+    want_de = ref["de"] - 0.5 * np.einsum("j,ija,ija->i", s.mass, vij, extra)
+    assert_close(accel, want_a, precision, f"accel with {what}")
+    assert_close(de, want_de, precision, f"de/dt with {what}")
+    check_conservation(s, dict(ref, F=ref["F"] + extra, accel=want_a), accel, de, precision)
+
+
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_momentum_energy(rng, dimension, precision, device, kernel, neighbors, launch):
     s = System(rng, dimension, precision, device)
@@ -638,12 +650,7 @@ def test_artificial_stress_pair_term(rng, dimension, precision, device, neighbor
     weight = np.where(pr["others"], f ** exponent - 0.5 * (offset[:, None] + offset[None, :]), 0.0)
     Fa = np.einsum("ij,ijab,ijb->ija", weight, R[:, None] + R[None, :], pr["grad"])
     assert np.abs(Fa).max() > 0.1 * np.abs(ref["F"]).max(), "the artificial stress term is negligible"
-    vij = s.v[:, None, :] - s.v[None, :, :]
-    want_a = ref["accel"] + np.einsum("j,ija->ia", s.mass, Fa)
-    want_de = ref["de"] - 0.5 * np.einsum("j,ija,ija->i", s.mass, vij, Fa)
-    assert_close(accel, want_a, precision, "accel with artificial stress")
-    assert_close(de, want_de, precision, "de/dt with artificial stress")
-    check_conservation(s, dict(ref, F=ref["F"] + Fa, accel=want_a), accel, de, precision)
+    check_with_extra_pair_force(s, ref, Fa, accel, de, precision, "artificial stress")
 
 
 def np_hourglass(s: System, L, zeta):
@@ -680,12 +687,7 @@ def test_hourglass_pair_term(rng, dimension, precision, device, neighbors, launc
     ref = np_momentum_energy(s, sigma)
     Fh, _ = np_hourglass(s, L, zeta)
     assert np.abs(Fh).max() > 0.01 * np.abs(ref["F"]).max(), "the hourglass term is negligible"
-    vij = s.v[:, None, :] - s.v[None, :, :]
-    want_a = ref["accel"] + np.einsum("j,ija->ia", s.mass, Fh)
-    want_de = ref["de"] - 0.5 * np.einsum("j,ija,ija->i", s.mass, vij, Fh)
-    assert_close(accel, want_a, precision, "accel with hourglass viscosity")
-    assert_close(de, want_de, precision, "de/dt with hourglass viscosity")
-    check_conservation(s, dict(ref, F=ref["F"] + Fh, accel=want_a), accel, de, precision)
+    check_with_extra_pair_force(s, ref, Fh, accel, de, precision, "hourglass viscosity")
 
 
 def test_hourglass_spares_linear_fields_and_damps_checkerboards(rng, dimension, precision, device, launch):
