@@ -61,8 +61,32 @@ def crossings_period(times: np.ndarray, y: np.ndarray) -> tuple[float, list[floa
     return 2.0 * float(np.mean(np.diff([0.0] + crossings))), crossings
 
 
+_FREEZE = {}
+
+
+def _freeze_kernel(T):
+    """Kernel zeroing S and setting rho = rho0 at the given indices (cached per precision)."""
+    import warp as wp
+
+    if T.Real not in _FREEZE:
+        Real, mat33 = T.Real, T.mat33
+
+        def freeze(idx, rho0, S, rho):
+            i = idx[wp.tid()]
+            S[i] = mat33()
+            rho[i] = rho0
+
+        # explicit annotations: this file's `from __future__ import annotations` would leave strings
+        freeze.__annotations__ = {"idx": wp.array(dtype=wp.int32), "rho0": Real,
+                                  "S": wp.array(dtype=mat33), "rho": wp.array(dtype=Real)}
+        freeze = wp.kernel(freeze, module="unique")
+        _FREEZE[T.Real] = freeze
+    return _FREEZE[T.Real]
+
+
 def run(dx: float, overrides: list[str], t_end: float, device: str, freeze_clamp: bool = False,
-        sample: float = 0.002, save: str = "", progress: int = 0) -> dict:
+        sample: float = 0.002, save: str = "", progress: int = 0, snapshots: str = "",
+        snapshot_every: int = 10) -> dict:
     import warp as wp
 
     from sphwarp.simulation import Simulation
@@ -74,32 +98,38 @@ def run(dx: float, overrides: list[str], t_end: float, device: str, freeze_clamp
     x0 = sim.field("position")  # (freeze_clamp edits memory slots: keep them in particle order)
     tip = x0[:, 0] > x0[:, 0].max() - 0.5 * dx
     if freeze_clamp:
-        clamped = np.flatnonzero(x0[:, 0] < 0.0)
-        rho0 = sim.materials[0].rho0
+        T = sim.stepper.T
+        clamped = wp.array(np.flatnonzero(x0[:, 0] < 0.0).astype(np.int32), dtype=wp.int32, device=sim.device)
+        rho0 = T.Real(sim.materials[0].rho0)
         stepper = sim.stepper
         orig_step = stepper.step
+        freeze = _freeze_kernel(T)
 
-        def step(state_in, state_out, clock):
+        def step(state_in, state_out, clock):  # a launch, so it stays inside a captured CUDA graph
             orig_step(state_in, state_out, clock)
-            S = state_out.deviatoric_stress.numpy()
-            S[clamped] = 0.0
-            state_out.deviatoric_stress.assign(S)
-            r = state_out.density.numpy()
-            r[clamped] = rho0
-            state_out.density.assign(r)
+            wp.launch(freeze, dim=clamped.shape[0], inputs=[clamped, rho0],
+                      outputs=[state_out.deviatoric_stress, state_out.density], device=sim.device)
 
         stepper.step = step
     times = np.arange(sample, t_end + 1e-9, sample)
     y = []
+    snaps = {"t": [], "x": [], "v": [], "sxx": []}
     t0 = time.time()
     for t in times:
         sim.advance_to(t)
         y.append(sim.field("position")[tip, 1].mean() - x0[tip, 1].mean())
+        if snapshots and len(y) % snapshot_every == 0:  # float32 x, v, S_xx for the noise diagnosis
+            snaps["t"].append(t)
+            snaps["x"].append(sim.field("position")[:, :2].astype(np.float32))
+            snaps["v"].append(sim.field("velocity")[:, :2].astype(np.float32))
+            snaps["sxx"].append(sim.field("deviatoric_stress")[:, 0, 0].astype(np.float32))
         if progress and len(y) % progress == 0:  # a run cut short still shows its crossings
             print(f"  t={t:.3f} s tip_y={y[-1]:+.4e} m steps={int(sim.clock.read()['step'])} "
                   f"wall={time.time() - t0:.0f} s", flush=True)
     y = np.array(y)
     wall = time.time() - t0
+    if snapshots:
+        np.savez_compressed(snapshots, x0=x0[:, :2].astype(np.float32), **{k: np.array(v) for k, v in snaps.items()})
     if save:  # the final particle state, for pictures and diagnosis
         np.savez_compressed(save, x0=x0, **{k: sim.field(k) for k in
                                             ("position", "velocity", "density", "deviatoric_stress", "pressure")})
@@ -234,6 +264,8 @@ def main(argv=None) -> int:
     ap.add_argument("--progress", type=int, default=0, metavar="K",
                     help="print the tip displacement every K samples (of 2 ms)")
     ap.add_argument("--save", default="", help="write the final particle state to this .npz")
+    ap.add_argument("--snapshots", default="", help="write x, v, S_xx (float32) every --snapshot-every samples to this .npz")
+    ap.add_argument("--snapshot-every", type=int, default=10)
     ap.add_argument("--fe", action="store_true", help="plane-strain FE reference period, then exit")
     ap.add_argument("--modal", type=float, nargs="+", metavar="H_DX", help="linearised SPH at these H/dx, then exit")
     ap.add_argument("--kernel", default="cubic_spline", help="--modal: cubic_spline | wendland_c2")
@@ -257,7 +289,8 @@ def main(argv=None) -> int:
             print(f"linearised SPH H/dx={hdx:g} {a.kernel} h={a.h_factor:g}dx L={a.length:g}: "
                   f"T1 = {T:.4f} s ({T / T0 - 1:+.2%} vs thin plate {T0:.4f} s)", flush=True)
         return 0
-    r = run(a.dx, a.set, a.t_end, a.device, a.freeze_clamp_stress, save=a.save, progress=a.progress)
+    r = run(a.dx, a.set, a.t_end, a.device, a.freeze_clamp_stress, save=a.save, progress=a.progress,
+            snapshots=a.snapshots, snapshot_every=a.snapshot_every)
     r["label"] = a.label
     print(f"{a.label or 'plate'}: H/dx={r['H_dx']:g} n={r['n']} steps={r['steps']} period={r['period']:.4f} s "
           f"theory={r['theory']:.4f} s error={r['error']:+.1%} amp={r['amplitude']*1e3:.2f} mm "
