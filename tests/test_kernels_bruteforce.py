@@ -260,9 +260,11 @@ def test_summation_density(rng, dimension, precision, device, kernel, launch):
     assert_close(rho.numpy(), ref, precision, "rho")
 
 
-def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0, neighbors="grid"):
+def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0, neighbors="grid", planes=None):
     D = density_kernels.build(s.precision)
     g, x, nb = s.grid(neighbors)
+    if planes is not None:
+        nb = dict(nb, planes=planes)
     grad_v, drho = s.out("tensor"), s.out("scalar")
     launch(D.velocity_gradient, s.n, s.device, **nb, x=x, v=s.arr("v"), mass=s.arr("mass"),
            rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(), corrected=corrected,
@@ -319,6 +321,42 @@ def test_corrected_velocity_gradient_exact_for_linear_fields(rng, dimension, pre
     assert np.max(np.abs(L_w - G)) <= tol * np.max(np.abs(G)), np.max(np.abs(L_w - G))
     L_plain, _ = run_velocity_gradient(s, launch, corrected=0)
     assert np.max(np.abs(L_plain - G)) > 0.1 * np.max(np.abs(G))
+
+
+@pytest.mark.parametrize("corrected", [0, 1])
+def test_velocity_gradient_mirror_plane_equals_explicit_images(rng, dimension, precision, device, corrected, launch):
+    """The velocity-gradient kernel's mirror-image loop (kernels/density.py; symmetry planes of
+    kernels/boundary.py): with a plane n.x = x_min - 0.3 dx, L_i and drho_i/dt (and, corrected, the
+    correction's sums) are what the kernel gives without the plane on the system doubled by
+    explicit images (x' = P x, v' = P v, scalars copied), each particle's own image included.
+    Same tolerance as the pair tests (the sums differ in order)."""
+    from sphwarp.kernels import boundary as boundary_kernels
+
+    s = System(rng, dimension, precision, device)
+    normal = np.zeros(3)
+    normal[0] = 1.0
+    offset = float(s.x[:, 0].min() - 0.3 * DX)
+    Pm = np.eye(3) - 2.0 * np.outer(normal, normal)
+    Bd = boundary_kernels.build(precision)
+    plane = Bd.Plane()
+    plane.normal, plane.offset, plane.friction = s.T.vec3(*normal), offset, 0.0
+    L_plane, drho_plane = run_velocity_gradient(s, launch, corrected=corrected,
+                                                planes=wp.array([plane], dtype=Bd.Plane, device=device))
+    n = s.n
+    x_img = s.x - 2.0 * (s.x @ normal - offset)[:, None] * normal
+    assert np.linalg.norm(s.x[:, None] - x_img[None], axis=2).min() < 2.0 * s.h.min()  # images in range
+    s2 = System(rng, dimension, precision, device)
+    s2.n, s2.material_id, s2.h_max = 2 * n, np.concatenate([s.material_id, s.material_id]), s.h_max
+    s2.set(x=np.concatenate([s.x, x_img]), v=np.concatenate([s.v, s.v @ Pm]),
+           **{k: np.concatenate([getattr(s, k)] * 2) for k in ("h", "mass", "rho", "c")})
+    L_both, drho_both = run_velocity_gradient(s2, launch, corrected=corrected)
+    assert_close(L_plane, L_both[:n], precision, "grad v with a plane vs explicit images")
+    assert_close(drho_plane, drho_both[:n], precision, "drho/dt with a plane vs explicit images")
+    # ...and the images' own gradients are the mirror of the originals' (a check of the reference)
+    assert_close(np.einsum("ab,ibc,cd->iad", Pm, L_both[:n], Pm), L_both[n:], precision, "mirrored grad v")
+    # the plane matters: without it the gradients differ
+    L_free, _ = run_velocity_gradient(s, launch, corrected=corrected)
+    assert np.abs(L_free - L_plane).max() > 0.01 * np.abs(L_both[:n]).max()
 
 
 # -- eos.py -------------------------------------------------------------------------------------
