@@ -330,25 +330,10 @@ def test_velocity_gradient_mirror_plane_equals_explicit_images(rng, dimension, p
     correction's sums) are what the kernel gives without the plane on the system doubled by
     explicit images (x' = P x, v' = P v, scalars copied), each particle's own image included.
     Same tolerance as the pair tests (the sums differ in order)."""
-    from sphwarp.kernels import boundary as boundary_kernels
-
     s = System(rng, dimension, precision, device)
-    normal = np.zeros(3)
-    normal[0] = 1.0
-    offset = float(s.x[:, 0].min() - 0.3 * DX)
-    Pm = np.eye(3) - 2.0 * np.outer(normal, normal)
-    Bd = boundary_kernels.build(precision)
-    plane = Bd.Plane()
-    plane.normal, plane.offset, plane.friction = s.T.vec3(*normal), offset, 0.0
-    L_plane, drho_plane = run_velocity_gradient(s, launch, corrected=corrected,
-                                                planes=wp.array([plane], dtype=Bd.Plane, device=device))
+    planes, Pm, s2 = plane_and_images(rng, s)
     n = s.n
-    x_img = s.x - 2.0 * (s.x @ normal - offset)[:, None] * normal
-    assert np.linalg.norm(s.x[:, None] - x_img[None], axis=2).min() < 2.0 * s.h.min()  # images in range
-    s2 = System(rng, dimension, precision, device)
-    s2.n, s2.material_id, s2.h_max = 2 * n, np.concatenate([s.material_id, s.material_id]), s.h_max
-    s2.set(x=np.concatenate([s.x, x_img]), v=np.concatenate([s.v, s.v @ Pm]),
-           **{k: np.concatenate([getattr(s, k)] * 2) for k in ("h", "mass", "rho", "c")})
+    L_plane, drho_plane = run_velocity_gradient(s, launch, corrected=corrected, planes=planes)
     L_both, drho_both = run_velocity_gradient(s2, launch, corrected=corrected)
     assert_close(L_plane, L_both[:n], precision, "grad v with a plane vs explicit images")
     assert_close(drho_plane, drho_both[:n], precision, "drho/dt with a plane vs explicit images")
@@ -762,14 +747,34 @@ def test_hourglass_spares_linear_fields_and_damps_checkerboards(rng, dimension, 
     assert np.sum(s.mass * de) > 0.0
 
 
+def plane_and_images(rng, s: System):
+    """A symmetry plane n.x = x_min - 0.3 dx (n = e_x) for System ``s``, as a one-plane Warp array,
+    with its reflection P and a System of 2n particles: s's followed by their explicit images
+    (x' = P x, v' = P v, h, m, rho, c copied). Checks that some images fall within the support."""
+    from sphwarp.kernels import boundary as boundary_kernels
+
+    normal = np.zeros(3)
+    normal[0] = 1.0
+    offset = float(s.x[:, 0].min() - 0.3 * DX)
+    Pm = np.eye(3) - 2.0 * np.outer(normal, normal)
+    Bd = boundary_kernels.build(s.precision)
+    plane = Bd.Plane()
+    plane.normal, plane.offset, plane.friction = s.T.vec3(*normal), offset, 0.0
+    x_img = s.x - 2.0 * (s.x @ normal - offset)[:, None] * normal
+    assert np.linalg.norm(s.x[:, None] - x_img[None], axis=2).min() < 2.0 * s.h.min()  # images in range
+    s2 = System(rng, s.d, s.precision, s.device)
+    s2.n, s2.material_id, s2.h_max = 2 * s.n, np.concatenate([s.material_id, s.material_id]), s.h_max
+    s2.set(x=np.concatenate([s.x, x_img]), v=np.concatenate([s.v, s.v @ Pm]),
+           **{k: np.concatenate([getattr(s, k)] * 2) for k in ("h", "mass", "rho", "c")})
+    return wp.array([plane], dtype=Bd.Plane, device=s.device), Pm, s2
+
+
 def test_mirror_plane_equals_explicit_images(rng, dimension, precision, device, launch):
     """A symmetry plane (kernels/boundary.py) acts like the mirrored particles themselves: the
     momentum-energy kernel with a plane n.x = x_min - 0.3 dx gives, on every particle, what it
     gives without the plane on the system doubled by explicit images (x' = P x, v' = P v,
     sigma' = P sigma P, R' = P R P, L' = P L P, scalars copied), with viscosity, artificial stress
     and the hourglass viscosity on. Same tolerance as the pair tests (the sums differ in order)."""
-    from sphwarp.kernels import boundary as boundary_kernels
-
     s = System(rng, dimension, precision, device)
     d, T = dimension, s.T
     sigma = s.stress().astype(T.np_dtype).astype(np.float64)
@@ -779,24 +784,11 @@ def test_mirror_plane_equals_explicit_images(rng, dimension, precision, device, 
         R[i, :d, :d] = -(a @ a.T) * 1e3
     R = R.astype(T.np_dtype).astype(np.float64)
     L = random_velocity_gradients(rng, s)
-    normal = np.zeros(3)
-    normal[0] = 1.0
-    offset = float(s.x[:, 0].min() - 0.3 * DX)
-    Pm = np.eye(3) - 2.0 * np.outer(normal, normal)
-    Bd = boundary_kernels.build(precision)
-    plane = Bd.Plane()
-    plane.normal, plane.offset, plane.friction = T.vec3(*normal), offset, 0.0
+    planes, Pm, s2 = plane_and_images(rng, s)
     spacing, art_offset = np.full(s.n, DX), np.full(s.n, 0.4)
     art = {"R": R, "spacing": spacing, "offset": art_offset, "n": 4.0}
-    a_plane, de_plane, _ = run_momentum_energy(s, sigma, launch, art=art, hourglass=(0.2, L),
-                                               planes=wp.array([plane], dtype=Bd.Plane, device=device))
+    a_plane, de_plane, _ = run_momentum_energy(s, sigma, launch, art=art, hourglass=(0.2, L), planes=planes)
     n = s.n
-    x_img = s.x - 2.0 * (s.x @ normal - offset)[:, None] * normal
-    assert np.linalg.norm(s.x[:, None] - x_img[None], axis=2).min() < 2.0 * s.h.min()  # images in range
-    s2 = System(rng, dimension, precision, device)
-    s2.n, s2.material_id, s2.h_max = 2 * n, np.concatenate([s.material_id, s.material_id]), s.h_max
-    s2.set(x=np.concatenate([s.x, x_img]), v=np.concatenate([s.v, s.v @ Pm]),
-           **{k: np.concatenate([getattr(s, k)] * 2) for k in ("h", "mass", "rho", "c")})
     mirror = lambda t: Pm @ t @ Pm  # noqa: E731
     art2 = {"R": np.concatenate([R, mirror(R)]), "spacing": np.concatenate([spacing] * 2),
             "offset": np.concatenate([art_offset] * 2), "n": 4.0}
