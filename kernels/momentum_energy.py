@@ -52,8 +52,9 @@ enters de/dt like the viscosity's, so momentum and energy stay conserved. L is t
 half-step velocity (the strain rate), v the predicted one: their linear parts differ by
 O(dt a), which the term sees as a small residual. zeta <= 0.5 (the schema's bound) keeps the
 explicit diffusion limit h^2 / (2 d nu) ~ h / (6 zeta c) above the CFL step 0.3 h / c. On the
-plate at H/dx = 40, zeta = 0.2 removes the checkerboards (0.05 does not) and leaves the bending
-period at H/dx = 10 unchanged (+6.8 %).
+plate at H/dx = 40, zeta = 0.2 removes the early checkerboards (0.05 does not) and leaves the
+bending period at H/dx = 10 and 20 unchanged (+6.8 / +2.5 %); the instability that later grows
+near the clamp (README, known gaps) it slows (0.5: +2.1 % against +3.2 % at 0.2) but cannot stop.
 
 Time step (Monaghan 1989, J. Comput. Phys. 82, 1, eq. 2.13 with the force criterion):
     dt_i = cfl min( h_i / (c_i + 0.6 (alpha c_i + beta max_j |mu_ij|)), sqrt(h_i / |a_i|) ),

@@ -17,15 +17,32 @@ pytestmark = pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a 
 
 def test_oscillating_plate_period():
     """Thin-plate theory: T = 0.2540 s. Tolerance 5 % at the default H/dx = 20 (the issue's
-    criterion); the error must also shrink at H/dx = 40. The linearised SPH operator's own error
-    is +2.5 % / +1.2 % at H/dx 20 / 40 (benchmarks/plate_study.py --modal). Measured on the CPU
-    (float64, the scenario's precision, to the first zero crossing): +2.5 % at 20; at 40 +3.9 %
-    without the hourglass viscosity (checkerboard modes), +3.2 % with the scenario's 0.2, so the
-    second assertion still fails (README, known gaps)."""
-    coarse, theory = plate_period(1.0e-3, device="cuda:0")
-    fine, _ = plate_period(0.5e-3, device="cuda:0")
+    criterion); the error must also shrink at H/dx = 40. The period is twice the first zero
+    crossing of the tip (t_end 0.16 s), as benchmarks/plate_study.py measures it. The linearised
+    SPH operator's own error is +2.5 % / +1.2 % at H/dx 20 / 40 (plate_study.py --modal).
+    Measured (float64, the scenario's hourglass viscosity 0.5): +2.5 % at 20 and +2.1 % at 40 on
+    the CPU; with 0.2, +3.2 % at 40 on the CPU and on an H200 alike (a margin of 0.4 points: the
+    instability near the clamp that README's known gaps describe is what is left)."""
+    coarse, theory = plate_period(1.0e-3, t_end=0.16, device="cuda:0")
+    fine, _ = plate_period(0.5e-3, t_end=0.16, device="cuda:0")
     err_coarse, err_fine = abs(coarse / theory - 1), abs(fine / theory - 1)
     print(f"plate period: theory {theory:.4f} s, H/dx=20: {coarse:.4f} s ({err_coarse:+.1%}), "
           f"H/dx=40: {fine:.4f} s ({err_fine:+.1%})")
     assert err_coarse < 0.05
     assert err_fine < err_coarse
+
+
+def test_oscillating_plate_converges_at_small_amplitude():
+    """The same plate at half the reference amplitude (V_f = 0.005, tip 11.6 mm), where the
+    instability near the clamp does not grow within the first half period: the run follows the
+    linearised SPH operator (+2.5 / +1.2 % at H/dx 20 / 40), whose error halves with dx (first
+    order, set by the clamp and the free surfaces). Measured to the first crossing: +2.6 % (CPU)
+    / +1.2 % (H200), both with zeta 0.2. Bounds: 5 % at 20, and at 40 under 0.75 of that (the
+    operator's ratio is 0.48)."""
+    amp = ["bodies.0.velocity.constants.Vf=0.005"]
+    coarse, theory = plate_period(1.0e-3, t_end=0.16, device="cuda:0", overrides=amp)
+    fine, _ = plate_period(0.5e-3, t_end=0.16, device="cuda:0", overrides=amp)
+    err_coarse, err_fine = abs(coarse / theory - 1), abs(fine / theory - 1)
+    print(f"plate period, V_f 0.005: H/dx=20 {err_coarse:+.2%}, H/dx=40 {err_fine:+.2%}")
+    assert err_coarse < 0.05
+    assert err_fine < 0.75 * err_coarse
