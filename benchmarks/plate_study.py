@@ -65,20 +65,23 @@ _FREEZE = {}
 
 
 def _freeze_kernel(T):
-    """Kernel zeroing S and setting rho = rho0 at the given indices (cached per precision)."""
+    """Kernel zeroing S, setting rho = rho0 and clearing the compensated update's carry at the
+    given indices (cached per precision)."""
     import warp as wp
 
     if T.Real not in _FREEZE:
         Real, mat33 = T.Real, T.mat33
 
-        def freeze(idx, rho0, S, rho):
+        def freeze(idx, rho0, S, rho, carry):
             i = idx[wp.tid()]
             S[i] = mat33()
             rho[i] = rho0
+            carry[i] = Real(0.0)
 
         # explicit annotations: this file's `from __future__ import annotations` would leave strings
         freeze.__annotations__ = {"idx": wp.array(dtype=wp.int32), "rho0": Real,
-                                  "S": wp.array(dtype=mat33), "rho": wp.array(dtype=Real)}
+                                  "S": wp.array(dtype=mat33), "rho": wp.array(dtype=Real),
+                                  "carry": wp.array(dtype=Real)}
         freeze = wp.kernel(freeze, module="unique")
         _FREEZE[T.Real] = freeze
     return _FREEZE[T.Real]
@@ -108,7 +111,8 @@ def run(dx: float, overrides: list[str], t_end: float, device: str, freeze_clamp
         def step(state_in, state_out, clock):  # a launch, so it stays inside a captured CUDA graph
             orig_step(state_in, state_out, clock)
             wp.launch(freeze, dim=clamped.shape[0], inputs=[clamped, rho0],
-                      outputs=[state_out.deviatoric_stress, state_out.density], device=sim.device)
+                      outputs=[state_out.deviatoric_stress, state_out.density, state_out.density_carry],
+                      device=sim.device)
 
         stepper.step = step
     times = np.arange(sample, t_end + 1e-9, sample)
