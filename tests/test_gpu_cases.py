@@ -1,8 +1,9 @@
 """Verification runs that need ~10^5 steps or ~10^6 particles: on CUDA only (skipped elsewhere).
 
 - Oscillating plate (Gray, Monaghan & Swift 2001; REFERENCES.md case 6): period within 5 % of
-  thin-plate theory at the default resolution (H/dx = 20) and closer at double resolution.
-- Tensile rod strain-rate scaling (REFERENCES.md case 8) at a resolution with enough flaws.
+  thin-plate theory at the default resolution (H/dx = 20) and closer at double resolution, at the
+  reference amplitude and at half of it (the whole runs of the GPU scale cases are in
+  benchmarks/gpu_cases.py).
 """
 
 import numpy as np
