@@ -326,8 +326,9 @@ def test_corrected_velocity_gradient_exact_for_linear_fields(rng, dimension, pre
 @pytest.mark.parametrize("corrected", [0, 1])
 def test_velocity_gradient_mirror_plane_equals_explicit_images(rng, dimension, precision, device, corrected, launch):
     """The velocity-gradient kernel's mirror-image loop (kernels/density.py; symmetry planes of
-    kernels/boundary.py): with a plane n.x = x_min - 0.3 dx, L_i and drho_i/dt (and, corrected, the
-    correction's sums) are what the kernel gives without the plane on the system doubled by
+    kernels/boundary.py): with a plane n.x = x_min - 0.3 dx, L_i and drho_i/dt (corrected: L_i B_i,
+    so the images enter M_i's sums too; B_i is not compared on its own) are what the kernel gives
+    without the plane on the system doubled by
     explicit images (x' = P x, v' = P v, scalars copied), each particle's own image included.
     Same tolerance as the pair tests (the sums differ in order)."""
     s = System(rng, dimension, precision, device)
