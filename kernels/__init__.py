@@ -18,9 +18,14 @@ def modules(precision: str) -> list:
     """The Warp modules of every kernels file for ``precision`` (e.g. for ahead-of-time builds)."""
     import importlib
 
+    namespaces = [importlib.import_module(f"{__name__}.{name}").build(precision) for name in KERNEL_FILES]
+    # the pair loops' builds: the general one, and the CUDA specialisation without optional terms
+    density, momentum = (importlib.import_module(f"{__name__}.{name}") for name in ("density", "momentum_energy"))
+    namespaces += [density.gradient_kernels(precision), density.gradient_kernels(precision, images=False),
+                   momentum.pair_kernels(precision), momentum.pair_kernels(precision, art=False, hourglass=False,
+                                                                           images=False)]
     found = []
-    for name in KERNEL_FILES:
-        namespace = importlib.import_module(f"{__name__}.{name}").build(precision)
+    for namespace in namespaces:
         for value in vars(namespace).values():
             if isinstance(value, wp.Kernel) and value.module not in found:
                 found.append(value.module)

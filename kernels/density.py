@@ -32,8 +32,6 @@ def build(precision: str) -> SimpleNamespace:
     Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
     K = sph_kernel.build(precision)
     B = boundary.build(precision)
-    nbr_listed = neighbor_list.build(precision).listed
-    list_particle = neighbor_list.build(precision).list_particle
     Plane = B.Plane
     M = module_name("density", precision)
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
@@ -80,49 +78,21 @@ def build(precision: str) -> SimpleNamespace:
         return dL, dM
 
     @wp.kernel(module=M)
-    def velocity_gradient(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
-                          nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
-                          mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
-                          h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane), corrected: int,
-                          p: SPHParams,
-                          # outputs
-                          grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
-                          correction: wp.array(dtype=mat33)):
-        """L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
-        with ``corrected``, B_i = M_i^-1 is also written to ``correction`` (for the momentum equation)."""
-        tid = wp.tid()
-        i = list_particle(grid, nbr_owner, nbr_capacity, tid)
-        xi = x[i]
-        vi = v[i]
-        hi = h[i]
-        radius = Real(SUPPORT) * h_max[0]
-        L = mat33()
-        Mc = mat33()
-        listed = nbr_listed(nbr_count, nbr_capacity, tid)
-        if listed >= 0:  # the stored neighbour list (kernels/neighbor_list.py)
-            for c in range(listed):
-                j = nbr[c, tid]
-                dL, dM = gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi, corrected, p)
-                L += dL
-                Mc -= dM
-        else:
-            for j in wp.hash_grid_query(grid, xi, radius):
-                if j != i:
-                    dL, dM = gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi,
-                                            corrected, p)
-                    L += dL
-                    Mc -= dM
-        for k in range(planes.shape[0]):
-            plane = planes[k]
-            if B.plane_distance(plane, xi) < radius:
-                P = B.reflection(plane)
-                q = B.mirror_point(plane, xi)
-                for j in wp.hash_grid_query(grid, q, radius):
-                    # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
-                    dL, dM = gradient_terms(P @ (q - x[j]), Real(0.5) * (hi + h[j]), mass[j] / rho[j],
-                                            P @ v[j] - vi, corrected, p)
-                    L += dL
-                    Mc -= dM
+    def adapt_smoothing_length(mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), p: SPHParams,
+                               # outputs
+                               h: wp.array(dtype=Real), h_max: wp.array(dtype=Real)):
+        """h_i = h_factor (m_i/rho_i)^(1/d) (m); h_max = max_i h_i (atomic max: order-independent)."""
+        i = wp.tid()
+        hi = p.h_factor * wp.pow(mass[i] / rho[i], Real(1.0) / Real(p.dimension))
+        h[i] = hi
+        wp.atomic_max(h_max, 0, hi)
+
+    @wp.func(module=M)
+    def finish_gradient(i: int, L: mat33, Mc: mat33, corrected: int, rho: wp.array(dtype=Real), p: SPHParams,
+                        grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+                        correction: wp.array(dtype=mat33)):
+        """From the sums L = sum_j V_j v_ji (x) grad W and Mc = M_i: L B (B = M^-1 if ``corrected``,
+        written to ``correction``; I where M is singular), and drho/dt = -rho tr(L B)."""
         if corrected != 0:
             if p.dimension < 3:
                 Mc[2, 2] = Real(1.0)
@@ -136,15 +106,136 @@ def build(precision: str) -> SimpleNamespace:
         grad_v[i] = L
         drho_dt[i] = -rho[i] * wp.trace(L)
 
-    @wp.kernel(module=M)
-    def adapt_smoothing_length(mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), p: SPHParams,
-                               # outputs
-                               h: wp.array(dtype=Real), h_max: wp.array(dtype=Real)):
-        """h_i = h_factor (m_i/rho_i)^(1/d) (m); h_max = max_i h_i (atomic max: order-independent)."""
-        i = wp.tid()
-        hi = p.h_factor * wp.pow(mass[i] / rho[i], Real(1.0) / Real(p.dimension))
-        h[i] = hi
-        wp.atomic_max(h_max, 0, hi)
+    return SimpleNamespace(summation_density=summation_density, gradient_terms=gradient_terms,
+                           finish_gradient=finish_gradient, adapt_smoothing_length=adapt_smoothing_length)
 
-    return SimpleNamespace(summation_density=summation_density, velocity_gradient=velocity_gradient,
-                           adapt_smoothing_length=adapt_smoothing_length)
+
+@functools.cache
+def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None) -> SimpleNamespace:
+    """The velocity-gradient loop as three kernels with one signature, launched in order
+    (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
+    ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the
+    hash grid for the rows the list does not hold, and ``velocity_gradient_images`` adds the mirror
+    images and finishes. Without ``images`` (no code for them: fewer registers), the first two
+    finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
+    ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``).
+
+    Outputs: L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
+    with ``corrected``, B_i = M_i^-1 is written to ``correction`` (for the momentum equation)."""
+    T = real_types(precision)
+    Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
+    B = boundary.build(precision)
+    D = build(precision)
+    NL = neighbor_list.build(precision)
+    Plane = B.Plane
+    M = f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}"
+    SUPPORT = sph_kernel.SUPPORT
+    FINISH = not images
+
+    @wp.func(module=M)
+    def store(i: int, L: mat33, Mc: mat33, corrected: int, rho: wp.array(dtype=Real), p: SPHParams,
+              grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real), correction: wp.array(dtype=mat33)):
+        if wp.static(FINISH):
+            D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
+        else:  # the sums, for velocity_gradient_images
+            grad_v[i] = L
+            correction[i] = Mc
+
+    @wp.kernel(module=M, cuda_max_registers=max_registers)
+    def velocity_gradient_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+                               nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                               v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                               h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
+                               corrected: int, p: SPHParams,
+                               # outputs
+                               grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+                               correction: wp.array(dtype=mat33)):
+        """The listed neighbours of the rows the list holds in full."""
+        tid = wp.tid()
+        listed = NL.listed(nbr_count, nbr_capacity, tid)
+        if listed < 0:  # velocity_gradient_scan's row
+            return
+        i = nbr_owner[tid]
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        L = mat33()
+        Mc = mat33()
+        for c in range(listed):
+            j = nbr[c, tid]
+            dL, dM = D.gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi, corrected, p)
+            L += dL
+            Mc -= dM
+        store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
+
+    @wp.kernel(module=M)
+    def velocity_gradient_scan(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+                               nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                               v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                               h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
+                               corrected: int, p: SPHParams,
+                               # outputs
+                               grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+                               correction: wp.array(dtype=mat33)):
+        """The grid's candidates for the rows the list does not hold (all of them without a list)."""
+        tid = wp.tid()
+        if NL.listed(nbr_count, nbr_capacity, tid) >= 0:  # velocity_gradient_list's row
+            return
+        i = NL.list_particle(grid, nbr_owner, nbr_capacity, tid)
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        L = mat33()
+        Mc = mat33()
+        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
+            if j != i:
+                dL, dM = D.gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi,
+                                          corrected, p)
+                L += dL
+                Mc -= dM
+        store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
+
+    @wp.kernel(module=M)
+    def velocity_gradient_images(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32),
+                                 nbr_count: wp.array(dtype=wp.int32), nbr_capacity: int,
+                                 nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                                 v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                                 h: wp.array(dtype=Real), h_max: wp.array(dtype=Real),
+                                 planes: wp.array(dtype=Plane), corrected: int, p: SPHParams,
+                                 # outputs
+                                 grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+                                 correction: wp.array(dtype=mat33)):
+        """Adds the mirror images across boundary planes to the sums the list and scan kernels
+        left, then finishes (every particle)."""
+        tid = wp.tid()
+        i = NL.list_particle(grid, nbr_owner, nbr_capacity, tid)
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        radius = Real(SUPPORT) * h_max[0]
+        L = grad_v[i]
+        Mc = correction[i]
+        for k in range(planes.shape[0]):
+            plane = planes[k]
+            if B.plane_distance(plane, xi) < radius:
+                P = B.reflection(plane)
+                q = B.mirror_point(plane, xi)
+                for j in wp.hash_grid_query(grid, q, radius):
+                    # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
+                    dL, dM = D.gradient_terms(P @ (q - x[j]), Real(0.5) * (hi + h[j]), mass[j] / rho[j],
+                                              P @ v[j] - vi, corrected, p)
+                    L += dL
+                    Mc -= dM
+        D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
+
+    def sequence(capacity: int) -> list:
+        """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none)."""
+        kernels = [velocity_gradient_list] if capacity > 0 else []
+        kernels.append(velocity_gradient_scan)
+        if images:
+            kernels.append(velocity_gradient_images)
+        return kernels
+
+    return SimpleNamespace(velocity_gradient_list=velocity_gradient_list,
+                           velocity_gradient_scan=velocity_gradient_scan,
+                           velocity_gradient_images=velocity_gradient_images, sequence=sequence)

@@ -127,6 +127,59 @@ def build(precision: str) -> SimpleNamespace:
         stress_term[i] = t
 
     @wp.func(module=M)
+    def cfl_dt(hi: Real, ci: Real, rhoi: Real, mu_max: Real, a: vec3, shear_modulus: Real, p: SPHParams) -> Real:
+        """cfl min(h / (c_l + 0.6 (alpha c_l + beta mu_max)), sqrt(h / |a|)) (s), c_l the
+        longitudinal speed sqrt(c^2 + 4 G / (3 rho))."""
+        c_long = wp.sqrt(ci * ci + Real(four_thirds) * shear_modulus / rhoi)
+        dt_i = hi / (c_long + Real(0.6) * (p.av_alpha * c_long + p.av_beta * mu_max))
+        amag = wp.length(a)
+        if amag > Real(0.0):
+            dt_i = wp.min(dt_i, wp.sqrt(hi / amag))
+        return p.cfl * dt_i
+
+    @wp.kernel(module=M)
+    def lattice_weights(offsets: wp.array(dtype=vec3), h: Real, spacing: Real, art_n: Real, p: SPHParams,
+                        # outputs
+                        weights: wp.array(dtype=vec2)):
+        """(f^n, r dW/dr) of each lattice offset r_ij (m) for the artificial-stress offset c."""
+        k = wp.tid()
+        r = wp.length(offsets[k])
+        f = K.kernel_w(r, h, p) / K.kernel_w(spacing, h, p)
+        weights[k] = vec2(wp.pow(f, art_n), r * K.kernel_dwdr(r, h, p))
+
+    return SimpleNamespace(effective_stress=effective_stress, artificial_viscosity=artificial_viscosity,
+                           cfl_dt=cfl_dt, lattice_weights=lattice_weights, module=M)
+
+
+
+@functools.cache
+def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True,
+                 max_registers: int | None = None) -> SimpleNamespace:
+    """The momentum-energy pair loop as three kernels with one signature, launched in order
+    (``sequence``): ``momentum_energy_list`` walks the stored neighbour list, ``momentum_energy_scan``
+    scans the hash grid for the rows the list does not hold (all rows without a list, the overflowing
+    ones with it), and ``momentum_energy_images`` adds the mirror images across boundary planes and
+    the wall friction. The last kernel to run for a particle writes its CFL dt.
+
+    ``art``, ``hourglass`` and ``images`` say which optional terms the kernels contain at all
+    (``wp.static``: the code of an absent term is not compiled); with a term present, its runtime
+    switch (``use_art_stress``, ``hourglass`` > 0, a non-empty ``planes``) still decides. All True
+    (the default) is the general kernel; the stepper specialises on CUDA only, where the pair loop
+    is bound by registers (benchmarks/RESULTS.md): one loop per kernel, and no code for absent
+    terms, lets more warps share a multiprocessor. ``max_registers`` caps the list kernel's
+    registers per thread on CUDA (``__maxnreg__``; spills go to local memory)."""
+    T = real_types(precision)
+    Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
+    K = sph_kernel.build(precision)
+    B = boundary.build(precision)
+    E = build(precision)
+    NL = neighbor_list.build(precision)
+    Plane = B.Plane
+    M = f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
+    SUPPORT = sph_kernel.SUPPORT
+    ART, HG, FINISH = bool(art), bool(hourglass), not images
+
+    @wp.func(module=M)
     def pair_terms(rij: vec3, hij: Real, vij: vec3, ti: mat33, tj: mat33, ri: mat33, rj: mat33, use_art: int,
                    spacing_ij: Real, offset_ij: Real, art_n: Real, corrected: int, ci: Real, cj: Real,
                    rhoi: Real, rhoj: Real, hg: Real, lbar: mat33, p: SPHParams):
@@ -140,23 +193,25 @@ def build(precision: str) -> SimpleNamespace:
         gw = K.kernel_gradient(rij, r, hij, p)
         cbar = Real(0.5) * (ci + cj)
         rhobar = Real(0.5) * (rhoi + rhoj)
-        av = artificial_viscosity(vij, rij, r, hij, cbar, rhobar, p)
+        av = E.artificial_viscosity(vij, rij, r, hij, cbar, rhobar, p)
         fc = -av[0] * gw
-        if hg > Real(0.0):
-            # F_ij / r_ij = -(grad_i W_ij . r_ij) / r_ij^2 >= 0 (1/m^(d+2))
-            fc -= (hg * cbar * hij / rhobar * (-wp.dot(gw, rij) / (r * r))) * (vij - lbar @ rij)
-        if use_art != 0:
-            rsum = ri + rj
-            # R is negative semi-definite: R_i + R_j = 0 iff its trace is 0 (no tension)
-            if wp.trace(rsum) != Real(0.0):
-                f = K.kernel_w(r, hij, p) / K.kernel_w(spacing_ij, hij, p)
-                fn = Real(0.0)
-                if art_n == Real(4.0):
-                    f2 = f * f
-                    fn = f2 * f2
-                else:
-                    fn = wp.pow(f, art_n)
-                fc += (fn - offset_ij) * (rsum @ gw)
+        if wp.static(HG):
+            if hg > Real(0.0):
+                # F_ij / r_ij = -(grad_i W_ij . r_ij) / r_ij^2 >= 0 (1/m^(d+2))
+                fc -= (hg * cbar * hij / rhobar * (-wp.dot(gw, rij) / (r * r))) * (vij - lbar @ rij)
+        if wp.static(ART):
+            if use_art != 0:
+                rsum = ri + rj
+                # R is negative semi-definite: R_i + R_j = 0 iff its trace is 0 (no tension)
+                if wp.trace(rsum) != Real(0.0):
+                    f = K.kernel_w(r, hij, p) / K.kernel_w(spacing_ij, hij, p)
+                    fn = Real(0.0)
+                    if art_n == Real(4.0):
+                        f2 = f * f
+                        fn = f2 * f2
+                    else:
+                        fn = wp.pow(f, art_n)
+                    fc += (fn - offset_ij) * (rsum @ gw)
         fs = (ti + tj) @ gw
         de = Real(0.0)
         if corrected != 0:
@@ -181,35 +236,75 @@ def build(precision: str) -> SimpleNamespace:
         if j == i or r >= Real(SUPPORT) * hij or r <= Real(0.0):
             return vec3(), Real(0.0), Real(0.0)
         rj = mat33()
-        if use_art_stress != 0:
-            rj = art_stress[j]
+        sp_ij = Real(0.0)
+        of_ij = Real(0.0)
+        if wp.static(ART):
+            if use_art_stress != 0:
+                rj = art_stress[j]
+                sp_ij = Real(0.5) * (spi + spacing[j])
+                of_ij = Real(0.5) * (ofi + art_offset[j])
         lbar = mat33()
-        if hg > Real(0.0):
-            lbar = Real(0.5) * (li + hg_grad_v[j])
-        force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress,
-                                     Real(0.5) * (spi + spacing[j]), Real(0.5) * (ofi + art_offset[j]), art_n,
-                                     corrected, ci, sound_speed[j], rhoi, rho[j], hg, lbar, p)
+        if wp.static(HG):
+            if hg > Real(0.0):
+                lbar = Real(0.5) * (li + hg_grad_v[j])
+        force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress, sp_ij, of_ij,
+                                     art_n, corrected, ci, sound_speed[j], rhoi, rho[j], hg, lbar, p)
         mj = mass[j]
         return mj * force, mj * de_j, mu
 
-    @wp.kernel(module=M)
-    def momentum_energy(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
-                        nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
-                        v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), h: wp.array(dtype=Real),
-                        h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
-                        stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
-                        materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
-                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
-                        art_offset: wp.array(dtype=Real), art_n: Real, use_art_stress: int, corrected: int,
-                        hourglass: Real, hg_grad_v: wp.array(dtype=mat33),
-                        dt: wp.array(dtype=wp.float64), p: SPHParams,
-                        # outputs
-                        accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
-                        dt_signal: wp.array(dtype=Real)):
-        """Acceleration (m/s^2), specific energy rate (W/kg), and min over i of the CFL dt (s).
+    @wp.func(module=M)
+    def particle_tensors(i: int, art_stress: wp.array(dtype=mat33), use_art_stress: int,
+                         hg_grad_v: wp.array(dtype=mat33), hourglass: Real):
+        """R_i (zero without artificial stress) and L_i (zero without hourglass viscosity)."""
+        ri = mat33()
+        li = mat33()
+        if wp.static(ART):
+            if use_art_stress != 0:
+                ri = art_stress[i]
+        if wp.static(HG):
+            if hourglass > Real(0.0):
+                li = hg_grad_v[i]
+        return ri, li
+
+    @wp.func(module=M)
+    def store(i: int, a: vec3, de: Real, mu_max: Real, hi: Real, ci: Real, rhoi: Real,
+              material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams), p: SPHParams,
+              accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real), mu_signal: wp.array(dtype=Real),
+              dt_signal: wp.array(dtype=Real)):
+        """Write a_i and de_i/dt; if no image kernel follows, the CFL dt too, else |mu|_max for it."""
+        accel[i] = a
+        de_dt[i] = de
+        if wp.static(FINISH):
+            wp.atomic_min(dt_signal, 0, E.cfl_dt(hi, ci, rhoi, mu_max, a, materials[material_id[i]].shear_modulus, p))
+        else:
+            mu_signal[i] = mu_max
+
+    # The kernels' common signature (Python cannot share one between function definitions):
+    # grid, nbr, nbr_count, nbr_capacity, nbr_owner, x, v, mass, rho, h, h_max, sound_speed, stress_term,
+    # material_id, materials, planes, art_stress, spacing, art_offset, art_n, use_art_stress, corrected,
+    # hourglass, hg_grad_v, dt, p; outputs accel, de_dt, mu_signal (n, scratch between the kernels), dt_signal.
+
+    @wp.kernel(module=M, cuda_max_registers=max_registers)
+    def momentum_energy_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+                             nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                             v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                             h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
+                             stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
+                             materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
+                             art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
+                             art_offset: wp.array(dtype=Real), art_n: Real, use_art_stress: int, corrected: int,
+                             hourglass: Real, hg_grad_v: wp.array(dtype=mat33), dt: wp.array(dtype=wp.float64),
+                             p: SPHParams,
+                             # outputs
+                             accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
+                             mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
+        """The listed neighbours (kernels/neighbor_list.py) of the rows the list holds in full.
         ``stress_term`` is sigma/rho^2 B from ``effective_stress``."""
         tid = wp.tid()
-        i = list_particle(grid, nbr_owner, nbr_capacity, tid)
+        listed = NL.listed(nbr_count, nbr_capacity, tid)
+        if listed < 0:  # no list, or more neighbours than it holds: momentum_energy_scan's row
+            return
+        i = nbr_owner[tid]
         xi = x[i]
         vi = v[i]
         hi = h[i]
@@ -218,40 +313,96 @@ def build(precision: str) -> SimpleNamespace:
         ti = stress_term[i]
         spi = spacing[i]
         ofi = art_offset[i]
-        ri = mat33()
-        if use_art_stress != 0:
-            ri = art_stress[i]
-        li = mat33()
-        if hourglass > Real(0.0):
-            li = hg_grad_v[i]
-        radius = Real(SUPPORT) * h_max[0]
+        ri, li = particle_tensors(i, art_stress, use_art_stress, hg_grad_v, hourglass)
         a = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
+        for c in range(listed):
+            da, dde, mu = neighbour_terms(nbr[c, tid], i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
+                                          rho, sound_speed, stress_term, art_stress, spacing, art_offset,
+                                          use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
+            a += da
+            de += dde
+            mu_max = wp.max(mu_max, mu)
+        store(i, a, de, mu_max, hi, ci, rhoi, material_id, materials, p, accel, de_dt, mu_signal, dt_signal)
+
+    @wp.kernel(module=M)
+    def momentum_energy_scan(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+                             nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                             v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                             h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
+                             stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
+                             materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
+                             art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
+                             art_offset: wp.array(dtype=Real), art_n: Real, use_art_stress: int, corrected: int,
+                             hourglass: Real, hg_grad_v: wp.array(dtype=mat33), dt: wp.array(dtype=wp.float64),
+                             p: SPHParams,
+                             # outputs
+                             accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
+                             mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
+        """The grid's candidates for the rows the list does not hold (all of them without a list)."""
+        tid = wp.tid()
+        if NL.listed(nbr_count, nbr_capacity, tid) >= 0:  # momentum_energy_list's row
+            return
+        i = NL.list_particle(grid, nbr_owner, nbr_capacity, tid)
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        rhoi = rho[i]
+        ci = sound_speed[i]
+        ti = stress_term[i]
+        spi = spacing[i]
+        ofi = art_offset[i]
+        ri, li = particle_tensors(i, art_stress, use_art_stress, hg_grad_v, hourglass)
+        a = vec3()
+        de = Real(0.0)
+        mu_max = Real(0.0)
+        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
+            da, dde, mu = neighbour_terms(j, i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
+                                          rho, sound_speed, stress_term, art_stress, spacing, art_offset,
+                                          use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
+            a += da
+            de += dde
+            mu_max = wp.max(mu_max, mu)
+        store(i, a, de, mu_max, hi, ci, rhoi, material_id, materials, p, accel, de_dt, mu_signal, dt_signal)
+
+    @wp.kernel(module=M)
+    def momentum_energy_images(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32),
+                               nbr_count: wp.array(dtype=wp.int32), nbr_capacity: int,
+                               nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                               v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                               h: wp.array(dtype=Real), h_max: wp.array(dtype=Real),
+                               sound_speed: wp.array(dtype=Real), stress_term: wp.array(dtype=mat33),
+                               material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams),
+                               planes: wp.array(dtype=Plane), art_stress: wp.array(dtype=mat33),
+                               spacing: wp.array(dtype=Real), art_offset: wp.array(dtype=Real), art_n: Real,
+                               use_art_stress: int, corrected: int, hourglass: Real,
+                               hg_grad_v: wp.array(dtype=mat33), dt: wp.array(dtype=wp.float64), p: SPHParams,
+                               # outputs
+                               accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
+                               mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
+        """Adds the mirror images across boundary planes (kernels/boundary.py) and the wall friction
+        to what the list and scan kernels wrote, then the CFL dt (every particle)."""
+        tid = wp.tid()
+        i = NL.list_particle(grid, nbr_owner, nbr_capacity, tid)
+        xi = x[i]
+        vi = v[i]
+        hi = h[i]
+        rhoi = rho[i]
+        ci = sound_speed[i]
+        a = accel[i]
+        de = de_dt[i]
+        mu_max = mu_signal[i]
+        radius = Real(SUPPORT) * h_max[0]
         zero = mat33()
-        # the particles themselves (no transformation)
-        listed = nbr_listed(nbr_count, nbr_capacity, tid)
-        if listed >= 0:  # the stored neighbour list (kernels/neighbor_list.py)
-            for c in range(listed):
-                da, dde, mu = neighbour_terms(nbr[c, tid], i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
-                                              rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                              use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
-                a += da
-                de += dde
-                mu_max = wp.max(mu_max, mu)
-        else:
-            for j in wp.hash_grid_query(grid, xi, radius):
-                da, dde, mu = neighbour_terms(j, i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
-                                              rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                              use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
-                a += da
-                de += dde
-                mu_max = wp.max(mu_max, mu)
-        # mirror images across boundary planes (kernels/boundary.py)
         a_friction = vec3()
         for k in range(planes.shape[0]):
             plane = planes[k]
             if B.plane_distance(plane, xi) < radius:
+                ti = stress_term[i]
+                spi = spacing[i]
+                ofi = art_offset[i]
+                ri, li = particle_tensors(i, art_stress, use_art_stress, hg_grad_v, hourglass)
                 P = B.reflection(plane)
                 q = B.mirror_point(plane, xi)
                 a_img = vec3()
@@ -261,12 +412,14 @@ def build(precision: str) -> SimpleNamespace:
                     r = wp.length(rij)
                     if r < Real(SUPPORT) * hij and r > Real(0.0):
                         rj = zero
-                        if use_art_stress != 0:
-                            rj = P @ art_stress[j] @ P
+                        if wp.static(ART):
+                            if use_art_stress != 0:
+                                rj = P @ art_stress[j] @ P
                         # the image's sigma/rho^2 B is P (sigma_j/rho_j^2 B_j) P, since P P = I
                         lbar = zero
-                        if hourglass > Real(0.0):  # the image's gradient is P L_j P
-                            lbar = Real(0.5) * (li + P @ hg_grad_v[j] @ P)
+                        if wp.static(HG):
+                            if hourglass > Real(0.0):  # the image's gradient is P L_j P
+                                lbar = Real(0.5) * (li + P @ hg_grad_v[j] @ P)
                         force, de_j, mu = pair_terms(rij, hij, vi - P @ v[j], ti, P @ stress_term[j] @ P, ri, rj,
                                                      use_art_stress, Real(0.5) * (spi + spacing[j]),
                                                      Real(0.5) * (ofi + art_offset[j]), art_n, corrected, ci,
@@ -279,23 +432,15 @@ def build(precision: str) -> SimpleNamespace:
         a += a_friction
         accel[i] = a
         de_dt[i] = de
-        mat = materials[material_id[i]]
-        c_long = wp.sqrt(ci * ci + Real(four_thirds) * mat.shear_modulus / rhoi)
-        dt_i = hi / (c_long + Real(0.6) * (p.av_alpha * c_long + p.av_beta * mu_max))
-        amag = wp.length(a)
-        if amag > Real(0.0):
-            dt_i = wp.min(dt_i, wp.sqrt(hi / amag))
-        wp.atomic_min(dt_signal, 0, p.cfl * dt_i)
+        wp.atomic_min(dt_signal, 0, E.cfl_dt(hi, ci, rhoi, mu_max, a, materials[material_id[i]].shear_modulus, p))
 
-    @wp.kernel(module=M)
-    def lattice_weights(offsets: wp.array(dtype=vec3), h: Real, spacing: Real, art_n: Real, p: SPHParams,
-                        # outputs
-                        weights: wp.array(dtype=vec2)):
-        """(f^n, r dW/dr) of each lattice offset r_ij (m) for the artificial-stress offset c."""
-        k = wp.tid()
-        r = wp.length(offsets[k])
-        f = K.kernel_w(r, h, p) / K.kernel_w(spacing, h, p)
-        weights[k] = vec2(wp.pow(f, art_n), r * K.kernel_dwdr(r, h, p))
+    def sequence(capacity: int) -> list:
+        """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none)."""
+        kernels = [momentum_energy_list] if capacity > 0 else []
+        kernels.append(momentum_energy_scan)
+        if images:
+            kernels.append(momentum_energy_images)
+        return kernels
 
-    return SimpleNamespace(effective_stress=effective_stress, momentum_energy=momentum_energy,
-                           artificial_viscosity=artificial_viscosity, lattice_weights=lattice_weights)
+    return SimpleNamespace(momentum_energy_list=momentum_energy_list, momentum_energy_scan=momentum_energy_scan,
+                           momentum_energy_images=momentum_energy_images, sequence=sequence)

@@ -17,8 +17,10 @@ advanced at the half step instead of kicked like v).
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
+
 import warp as wp
 
 from sphwarp.kernels import damage as damage_kernels
@@ -84,6 +86,25 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
     return float(np.sum(fn * rdw) / np.sum(rdw))
 
 
+def cuda_tuning() -> dict:
+    """Launch settings of the pair loops on CUDA, from the environment (for benchmarks/):
+    ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256), ``SPHWARP_PAIR_MAX_REGISTERS`` and
+    ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
+    list kernels; default: the compiler's choice)."""
+    out = {}
+    for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
+                      ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS")):
+        value = os.environ.get(name, "").strip()
+        if value:
+            try:
+                out[key] = int(value)
+            except ValueError:
+                raise ValueError(f"environment variable {name}={value!r}: not an integer") from None
+            if out[key] <= 0:
+                raise ValueError(f"environment variable {name}={value!r}: must be positive")
+    return out
+
+
 class Stepper:
     """Launches the kernels of one step in the order of the physics."""
 
@@ -97,6 +118,18 @@ class Stepper:
         self.k_density = density_kernels.build(precision)
         self.k_eos = eos_kernels.build(precision)
         self.k_momentum = momentum_kernels.build(precision)
+        # On CUDA the pair loops are specialised to the terms this run has (no code for the
+        # others: fewer registers, more warps per multiprocessor); on the CPU one general
+        # build serves every run, so each precision compiles once.
+        cuda = wp.get_device(self.device).is_cuda
+        has_planes = model.planes.shape[0] > 0
+        tuning = cuda_tuning() if cuda else {}
+        self.pair_block_dim = tuning.get("block_dim", 256)
+        self.k_pairs = momentum_kernels.pair_kernels(
+            precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
+            images=has_planes or not cuda, max_registers=tuning.get("max_registers"))
+        self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
+                                                           max_registers=tuning.get("gradient_max_registers"))
         self.k_integrate = integrate_kernels.build(precision)
         self.k_strength = strength_kernels.build(precision)
         self.k_damage = damage_kernels.build(precision)
@@ -128,6 +161,7 @@ class Stepper:
         self.stress_term = wp.zeros(n, dtype=T.mat33, device=self.device)  # sigma/rho^2 B
         self.art_stress = wp.zeros(n, dtype=T.mat33, device=self.device)
         self.correction = wp.zeros(n, dtype=T.mat33, device=self.device)  # B_i (gradient_correction)
+        self.mu_signal = wp.zeros(n, dtype=T.Real, device=self.device)  # max_j |mu_ij|, for the image kernel
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)
         self.reordered_at = wp.array([-1], dtype=wp.int64, device=self.device)  # step of the last reorder
@@ -166,12 +200,17 @@ class Stepper:
         wp.launch(self.k_eos.equation_of_state, dim=self.n, inputs=[m.material_id, m.materials, rho, e],
                   outputs=[out.pressure, out.sound_speed], device=self.device)
 
-    def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
+    def gradient_inputs(self, x, v, rho, h, out: State) -> list:
+        """The velocity-gradient kernels' arguments (one signature, kernels/density.py)."""
         g = self.grid
-        wp.launch(self.k_density.velocity_gradient, dim=self.n,
-                  inputs=[g.id, g.nbr, g.count, g.capacity, g.owner, x, v, self.model.mass, rho, h, self.h_max, self.model.planes,
-                          int(self.config.gradient_correction), self.params],
-                  outputs=[out.velocity_gradient, out.density_rate, self.correction], device=self.device)
+        return [g.id, g.nbr, g.count, g.capacity, g.owner, x, v, self.model.mass, rho, h, self.h_max,
+                self.model.planes, int(self.config.gradient_correction), self.params,
+                out.velocity_gradient, out.density_rate, self.correction]
+
+    def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
+        inputs = self.gradient_inputs(x, v, rho, h, out)
+        for kernel in self.k_gradient.sequence(self.grid.capacity):
+            wp.launch(kernel, dim=self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def eval_stress_rate(self, velocity_gradient, deviatoric_stress, out: State) -> None:
         m = self.model
@@ -213,16 +252,21 @@ class Stepper:
                   inputs=[clock.dt, state.damage_rate, state.active_flaws, self.model.flaw_offsets],
                   outputs=[state.damage], device=self.device)
 
-    def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
+    def momentum_inputs(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> list:
+        """The momentum-energy kernels' arguments (one signature, kernels/momentum_energy.py)."""
         m = self.model
         g = self.grid
-        wp.launch(self.k_momentum.momentum_energy, dim=self.n,
-                  inputs=[g.id, g.nbr, g.count, g.capacity, g.owner, x, v, m.mass, rho, h, self.h_max, sound_speed,
-                          self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing,
-                          m.art_offset,                          self.T.Real(self.config.artificial_stress_exponent),
-                          int(self.config.artificial_stress > 0.0), int(self.config.gradient_correction),
-                          self.T.Real(self.config.hourglass), out.velocity_gradient, clock.dt, self.params],
-                  outputs=[out.acceleration, out.energy_rate, clock.dt_signal], device=self.device)
+        cfg = self.config
+        return [g.id, g.nbr, g.count, g.capacity, g.owner, x, v, m.mass, rho, h, self.h_max, sound_speed,
+                self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing, m.art_offset,
+                self.T.Real(cfg.artificial_stress_exponent), int(cfg.artificial_stress > 0.0),
+                int(cfg.gradient_correction), self.T.Real(cfg.hourglass), out.velocity_gradient, clock.dt,
+                self.params, out.acceleration, out.energy_rate, self.mu_signal, clock.dt_signal]
+
+    def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
+        inputs = self.momentum_inputs(x, v, rho, h, sound_speed, clock, out)
+        for kernel in self.k_pairs.sequence(self.grid.capacity):
+            wp.launch(kernel, dim=self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def choose_dt(self, clock: Clock) -> None:
         wp.launch(self.k_integrate.choose_dt, dim=1,

@@ -63,7 +63,7 @@ def _neutral(name: str, arg_type, n: int, device):
         return 0
     if name == "hourglass":
         return 0.0
-    if name == "hg_grad_v":
+    if name in ("hg_grad_v", "mu_signal"):
         return wp.zeros(n, dtype=arg_type.dtype, device=device)
     if name == "art_n":
         return 4.0

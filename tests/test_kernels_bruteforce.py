@@ -260,15 +260,25 @@ def test_summation_density(rng, dimension, precision, device, kernel, launch):
     assert_close(rho.numpy(), ref, precision, "rho")
 
 
-def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0, neighbors="grid", planes=None):
-    D = density_kernels.build(s.precision)
+def capacity_of(nb: dict) -> int:
+    """The neighbour list's capacity among System.grid's arguments (0: none)."""
+    return int(nb.get("nbr_capacity", 0))
+
+
+def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0, neighbors="grid", planes=None,
+                          specialise=None):
+    """The velocity-gradient kernels (``gradient_kernels(precision, **specialise)``, the general
+    build by default) in their launch order."""
+    specialise = specialise or {}
     g, x, nb = s.grid(neighbors)
     if planes is not None:
         nb = dict(nb, planes=planes)
     grad_v, drho = s.out("tensor"), s.out("scalar")
-    launch(D.velocity_gradient, s.n, s.device, **nb, x=x, v=s.arr("v"), mass=s.arr("mass"),
-           rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(), corrected=corrected,
-           p=sph_params(s.precision, s.d, kernel), grad_v=grad_v, drho_dt=drho)
+    args = dict(nb, x=x, v=s.arr("v"), mass=s.arr("mass"), rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(),
+                corrected=corrected, p=sph_params(s.precision, s.d, kernel), grad_v=grad_v, drho_dt=drho,
+                correction=s.out("tensor"))  # also the list and scan kernels' scratch for the image kernel
+    for k in density_kernels.gradient_kernels(s.precision, **specialise).sequence(capacity_of(nb)):
+        launch(k, s.n, s.device, **args)
     return grad_v.numpy().astype(np.float64), drho.numpy().astype(np.float64)
 
 
@@ -533,11 +543,13 @@ def stress_term(s: System, sigma, correction=None):
 
 
 def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbors="grid", correction=None,
-                        art=None, hourglass=None, planes=None, **av):
-    """The momentum-energy kernel on ``s``; with ``correction`` (B per particle), the corrected form;
-    with ``art`` (a dict of R, spacing, offset per particle and the exponent n), artificial stress;
-    with ``hourglass`` (zeta, L per particle), the hourglass viscosity."""
+                        art=None, hourglass=None, planes=None, specialise=None, **av):
+    """The momentum-energy kernels on ``s`` (``pair_kernels(precision, **specialise)``, the general
+    build by default, in their launch order); with ``correction`` (B per particle), the corrected
+    form; with ``art`` (a dict of R, spacing, offset per particle and the exponent n), artificial
+    stress; with ``hourglass`` (zeta, L per particle), the hourglass viscosity."""
     T = s.T
+    specialise = specialise or {}
     g, x, nb = s.grid(neighbors)
     if planes is not None:
         nb = dict(nb, planes=planes)
@@ -551,11 +563,14 @@ def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbo
                   art_offset=wp.array(art["offset"].astype(T.np_dtype), dtype=T.Real, device=s.device))
     accel, de = s.out("vector"), s.out("scalar")
     dt_signal = wp.array([1e30], dtype=T.Real, device=s.device)
-    launch(momentum_kernels.build(s.precision).momentum_energy, s.n, s.device, **nb, x=x, v=s.arr("v"),
-           mass=s.arr("mass"), rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(), sound_speed=s.arr("c"),
-           stress_term=stress_term(s, sigma, correction), material_id=wp.array(s.material_id, device=s.device),
-           materials=material_array(s.material_names, s.precision, s.device), corrected=int(correction is not None),
-           p=sph_params(s.precision, s.d, kernel, **av), accel=accel, de_dt=de, dt_signal=dt_signal)
+    args = dict(nb, x=x, v=s.arr("v"), mass=s.arr("mass"), rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(),
+                sound_speed=s.arr("c"), stress_term=stress_term(s, sigma, correction),
+                material_id=wp.array(s.material_id, device=s.device),
+                materials=material_array(s.material_names, s.precision, s.device),
+                corrected=int(correction is not None), p=sph_params(s.precision, s.d, kernel, **av), accel=accel,
+                de_dt=de, mu_signal=s.out("scalar"), dt_signal=dt_signal)
+    for k in momentum_kernels.pair_kernels(s.precision, **specialise).sequence(capacity_of(nb)):
+        launch(k, s.n, s.device, **args)
     return accel.numpy().astype(np.float64), de.numpy().astype(np.float64), float(dt_signal.numpy()[0])
 
 
@@ -712,6 +727,41 @@ def test_hourglass_pair_term(rng, dimension, precision, device, neighbors, launc
     Fh, _ = np_hourglass(s, L, zeta)
     assert np.abs(Fh).max() > 0.01 * np.abs(ref["F"]).max(), "the hourglass term is negligible"
     check_with_extra_pair_force(s, ref, Fh, accel, de, precision, "hourglass viscosity")
+
+
+SPECIALISED = [dict(art=False, hourglass=False, images=False), dict(art=True, hourglass=False, images=False),
+               dict(art=False, hourglass=True, images=True)]
+
+
+@pytest.mark.parametrize("spec", SPECIALISED, ids=["plain", "art", "hourglass-images"])
+def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precision, device, neighbors, spec, launch):
+    """The stepper's CUDA builds (kernels/momentum_energy.py ``pair_kernels`` and kernels/density.py
+    ``gradient_kernels`` without the code of absent terms) give what the general build gives, on a
+    system with exactly the terms the build keeps switched on (artificial stress, hourglass
+    viscosity, a mirror plane), corrected gradients and each neighbour search. Same arithmetic in
+    the same order: equal to the pair tests' tolerance (assert_close)."""
+    s = System(rng, dimension, precision, device)
+    sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
+    correction = np.tile(np.eye(3), (s.n, 1, 1)) + 0.1 * rng.normal(size=(s.n, 3, 3))
+    kw = dict(neighbors=neighbors, correction=correction)
+    if spec["art"]:
+        R = np.zeros((s.n, 3, 3))
+        a = rng.normal(size=(s.n, dimension, dimension))
+        R[:, :dimension, :dimension] = -np.einsum("iab,icb->iac", a, a) * 1e3
+        kw["art"] = {"R": R, "spacing": np.full(s.n, DX), "offset": np.full(s.n, 0.3), "n": 4.0}
+    if spec["hourglass"]:
+        kw["hourglass"] = (0.2, random_velocity_gradients(rng, s))
+    if spec["images"]:
+        kw["planes"] = plane_and_images(rng, s)[0]
+    general = run_momentum_energy(s, sigma, launch, **kw)
+    special = run_momentum_energy(s, sigma, launch, specialise=spec, **kw)
+    for what, a, b in zip(("accel", "de/dt"), special[:2], general[:2]):
+        assert_close(a, b, precision, what)
+    assert special[2] == pytest.approx(general[2], rel=TOL[precision], abs=0.0)
+    grad = dict(neighbors=neighbors, corrected=1, planes=kw.get("planes"))
+    for what, a, b in zip(("grad v", "drho/dt"), run_velocity_gradient(s, launch, specialise={"images": spec["images"]}, **grad),
+                          run_velocity_gradient(s, launch, **grad)):
+        assert_close(a, b, precision, what)
 
 
 def test_hourglass_spares_linear_fields_and_damps_checkerboards(rng, dimension, precision, device, launch):

@@ -1,0 +1,150 @@
+"""Pair-loop tuning: the momentum-energy and velocity-gradient list kernels alone, per launch
+setting, on the state of the 3D basalt bullet (benchmarks/bench_devices.py's scenario).
+
+    python benchmarks/bench_kernels.py --device cuda:0 --size 1e6 --precision float32 \
+        --block-dims 64,128,256 --max-registers 0,96,80,64 --out benchmarks/results/kernels.json
+
+The two list kernels are most of a step on a GPU (benchmarks/RESULTS.md) and are bound by
+registers: a thread holds its particle's 3x3 tensors while it gathers its neighbours', so few
+warps fit a multiprocessor to hide the gathers' latency. For each block size and register cap
+(0: the compiler's choice; a cap makes ptxas spill to local memory instead), this times the
+kernel over ``--launches`` back-to-back launches (CUDA events; median of ``--repeats``), after a
+launch that compiles it, and checks that its outputs equal the default build's (a cap must not
+change the arithmetic; the relative difference is reported). Registers and spill bytes come
+from the cubin (benchmarks/cubin_info.py). Prints a markdown table, writes JSON, and prints the
+fastest setting as the environment variables the stepper reads (sphwarp/stepper.py
+``cuda_tuning``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_devices  # noqa: E402
+import cubin_info  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def time_launches(kernel, inputs, n, device, block_dim, launches, repeats) -> list[float]:
+    """ms per launch of each of ``repeats`` groups of ``launches`` launches."""
+    dev = wp.get_device(device)
+    out = []
+    for _ in range(repeats):
+        if dev.is_cuda:
+            start, end = wp.Event(enable_timing=True), wp.Event(enable_timing=True)
+            wp.record_event(start)
+            for _ in range(launches):
+                wp.launch(kernel, dim=n, inputs=inputs, device=device, block_dim=block_dim)
+            wp.record_event(end)
+            wp.synchronize_device(device)
+            out.append(wp.get_event_elapsed_time(start, end) / launches)
+        else:
+            t0 = time.perf_counter()
+            for _ in range(launches):
+                wp.launch(kernel, dim=n, inputs=inputs, device=device, block_dim=block_dim)
+            wp.synchronize_device(device)
+            out.append(1e3 * (time.perf_counter() - t0) / launches)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cuda:0" if wp.get_cuda_device_count() else "cpu")
+    p.add_argument("--size", type=float, default=1e6)
+    p.add_argument("--precision", default="float32")
+    p.add_argument("--block-dims", default="64,128,256")
+    p.add_argument("--max-registers", default="0,96,80,64", help="caps of the momentum list kernel (0: none)")
+    p.add_argument("--gradient-max-registers", default="0,64,56", help="caps of the velocity-gradient list kernel")
+    p.add_argument("--launches", type=int, default=20)
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "kernels.json"))
+    args = p.parse_args(argv)
+    wp.init()
+    from sphwarp.kernels import density, momentum_energy
+
+    dev = wp.get_device(args.device)
+    arch = dev.arch if dev.is_cuda else 90
+    sim = bench_devices.build(args.device, args.precision, args.size, skin=0.1)
+    st, s, n = sim.stepper, sim.state, sim.n_particles
+    st.initialize(s, sim.clock)
+    sim.step(4)
+    # the list and the derived fields at the current positions (what the next rate evaluation sees)
+    st.refresh_neighbor_list()
+    st.build_neighbor_grid(s.position)
+    st.build_neighbor_list(s.position, s.smoothing_length)
+    wp.synchronize_device(args.device)
+    cfg = st.config
+    features = dict(art=cfg.artificial_stress > 0.0, hourglass=cfg.hourglass > 0.0,
+                    images=sim.model.planes.shape[0] > 0)
+    loops = {
+        "momentum-energy": (lambda r: momentum_energy.pair_kernels(args.precision, max_registers=r or None,
+                                                                   **features).momentum_energy_list,
+                            st.momentum_inputs(s.position, s.velocity, s.density, s.smoothing_length, s.sound_speed,
+                                               sim.clock, s),
+                            [s.acceleration, s.energy_rate], args.max_registers),
+        "velocity gradient": (lambda r: density.gradient_kernels(args.precision, images=features["images"],
+                                                                 max_registers=r or None).velocity_gradient_list,
+                              st.gradient_inputs(s.position, s.velocity, s.density, s.smoothing_length, s),
+                              [s.velocity_gradient, s.density_rate], args.gradient_max_registers),
+    }
+    rows, best = [], {}
+    for loop, (make, inputs, outputs, caps) in loops.items():
+        reference = None
+        for cap in [int(c) for c in caps.split(",")]:
+            kernel = make(cap)
+            try:
+                res = cubin_info.module_resources(kernel.module, arch).get(kernel.key.split("__locals__")[-1], {})
+            except Exception as err:  # resource report only
+                print(f"{loop} cap {cap}: no cubin report ({err})", file=sys.stderr)
+                res = {}
+            for block_dim in [int(b) for b in args.block_dims.split(",")]:
+                wp.launch(kernel, dim=n, inputs=inputs, device=args.device, block_dim=block_dim)  # compile
+                wp.synchronize_device(args.device)
+                values = [o.numpy().astype(np.float64) for o in outputs]
+                if reference is None:
+                    reference = values
+                diff = max(float(np.max(np.abs(v - r)) / max(np.max(np.abs(r)), 1e-300))
+                           for v, r in zip(values, reference))
+                times = time_launches(kernel, inputs, n, args.device, block_dim, args.launches, args.repeats)
+                ms = statistics.median(times)
+                row = {"loop": loop, "max_registers": cap, "block_dim": block_dim, "ms": ms, "ms_all": times,
+                       "registers": res.get("registers"), "frame_bytes": res.get("frame_bytes"),
+                       "warps_per_sm": cubin_info.max_warps(res["registers"], block_dim) if res else None,
+                       "max_rel_diff": diff, "particles": n}
+                rows.append(row)
+                print(f"{loop} cap {cap} block {block_dim}: {ms:.3f} ms, regs {row['registers']}, "
+                      f"spill {row['frame_bytes']} B, rel diff {diff:.1e}", file=sys.stderr, flush=True)
+                if loop not in best or ms < best[loop]["ms"]:
+                    best[loop] = row
+                write(args, rows, dev)
+    print(f"{dev.name}, {args.precision}, {n:,} particles, {args.launches} launches x {args.repeats}")
+    print("| loop | register cap | block | ms per launch | registers | spill (B) | warps/SM | max rel. diff |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['loop']} | {r['max_registers'] or '-'} | {r['block_dim']} | {r['ms']:.3f} | {r['registers']} | "
+              f"{r['frame_bytes']} | {r['warps_per_sm']} | {r['max_rel_diff']:.1e} |")
+    m, g = best["momentum-energy"], best["velocity gradient"]
+    print(f"BEST SPHWARP_PAIR_BLOCK_DIM={m['block_dim']} SPHWARP_PAIR_MAX_REGISTERS={m['max_registers'] or ''} "
+          f"SPHWARP_GRADIENT_MAX_REGISTERS={g['max_registers'] or ''} (velocity gradient best at block {g['block_dim']})")
+    return 0
+
+
+def write(args, rows, dev) -> None:
+    meta = bench_devices.meta_info(None)
+    meta.update(device=dev.name, precision=args.precision)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
