@@ -12,9 +12,11 @@
   density jumps such as nylon on basalt): d rho_i/dt = -rho_i tr(L_i).
 
 Neighbours include the mirror images across boundary planes (kernels/boundary.py). The
-velocity-gradient loop walks the stored neighbour list when it has one (kernels/neighbor_list.py)
-and scans the hash grid otherwise; both visit the same neighbours in the same order.
-Particles are visited in hash-grid cell order (``hash_grid_point_id``) for memory locality.
+velocity-gradient loop is three kernels like the momentum loop's (``gradient_kernels``): the
+stored neighbour list (kernels/neighbor_list.py), a grid scan for the particles the list does not
+hold, and the mirror images, which finish (the inverse of M needs every neighbour's term).
+List and scan visit the same neighbours in the same order. Particles are visited in hash-grid
+cell order (``hash_grid_point_id``) for memory locality.
 """
 
 import functools
