@@ -4,7 +4,7 @@ setting, on the state of the 3D basalt bullet (benchmarks/bench_devices.py's sce
     python benchmarks/bench_kernels.py --device cuda:0 --size 1e6 --precision float32 \
         --block-dims 64,128,256 --max-registers 0,96,80,64 --out benchmarks/results/kernels.json
 
-The two list kernels are most of a step on a GPU (benchmarks/RESULTS.md) and are bound by
+The two list kernels (and the pre-passes that pack what they gather) are most of a step on a GPU (benchmarks/RESULTS.md) and are bound by
 registers: a thread holds its particle's 3x3 tensors while it gathers its neighbours', so few
 warps fit a multiprocessor to hide the gathers' latency. For each block size and register cap
 (0: the compiler's choice; a cap makes ptxas spill to local memory instead), this times the
@@ -97,8 +97,15 @@ def main(argv=None) -> int:
                               st.gradient_inputs(s.position, s.velocity, s.density, s.smoothing_length, s),
                               [s.velocity_gradient, s.density_rate], args.gradient_max_registers),
     }
+    packs = {"momentum-energy": st.k_pairs.pack_neighbours, "velocity gradient": st.k_gradient.pack_gradient}
     rows, best = [], {}
     for loop, (make, inputs, outputs, caps) in loops.items():
+        # the packed neighbour data the list kernel reads, from the same inputs; timed too
+        pack_ms = statistics.median(time_launches(packs[loop], inputs, n, args.device, 256, args.launches,
+                                                  args.repeats))
+        rows.append({"loop": loop + " (pack)", "max_registers": 0, "block_dim": 256, "ms": pack_ms, "ms_all": [],
+                     "registers": None, "frame_bytes": None, "warps_per_sm": None, "max_rel_diff": 0.0,
+                     "particles": n})
         reference = None
         for cap in [int(c) for c in caps.split(",")]:
             kernel = make(cap)
@@ -128,12 +135,12 @@ def main(argv=None) -> int:
                     best[loop] = row
                 write(args, rows, dev)
     print(f"{dev.name}, {args.precision}, {n:,} particles, {args.launches} launches x {args.repeats}")
-    print("| loop | register cap | block | ms per launch | registers | spill (B) | warps/SM | max rel. diff |")
+    print("| kernel | register cap | block | ms per launch | registers | spill (B) | warps/SM | max rel. diff |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['loop']} | {r['max_registers'] or '-'} | {r['block_dim']} | {r['ms']:.3f} | {r['registers']} | "
               f"{r['frame_bytes']} | {r['warps_per_sm']} | {r['max_rel_diff']:.1e} |")
-    m, g = best["momentum-energy"], best["velocity gradient"]
+    m, g = best["momentum-energy"], best["velocity gradient"]  # (pack rows are not candidates)
     print(f"BEST SPHWARP_PAIR_BLOCK_DIM={m['block_dim']} SPHWARP_PAIR_MAX_REGISTERS={m['max_registers'] or ''} "
           f"SPHWARP_GRADIENT_MAX_REGISTERS={g['max_registers'] or ''} (velocity gradient best at block {g['block_dim']})")
     return 0

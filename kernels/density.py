@@ -24,7 +24,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import boundary, neighbor_list, sph_kernel
+from . import boundary, gather, neighbor_list, sph_kernel
 from .types import module_name, real_types
 
 
@@ -116,7 +116,8 @@ def build(precision: str) -> SimpleNamespace:
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None) -> SimpleNamespace:
     """The velocity-gradient loop as three kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
-    ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the
+    ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (2 n 4-vectors,
+    one vector load each), ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the
     hash grid for the rows the list does not hold, and ``velocity_gradient_images`` adds the mirror
     images and finishes. Without ``images`` (no code for them: fewer registers), the first two
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
@@ -126,8 +127,10 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     with ``corrected``, B_i = M_i^-1 is written to ``correction`` (for the momentum equation)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
+    vec4 = wp.types.vector(4, Real)
     B = boundary.build(precision)
     D = build(precision)
+    load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
     Plane = B.Plane
     M = f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}"
@@ -143,6 +146,23 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
             grad_v[i] = L
             correction[i] = Mc
 
+    @wp.kernel(module=M)
+    def pack_gradient(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+                      nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                      v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                      h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
+                      corrected: int, p: SPHParams,
+                      # outputs
+                      grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+                      correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
+        """packed[2 i] = (x_i, h_i), packed[2 i + 1] = (v_i, m_i / rho_i): what the list loop
+        gathers per neighbour, two vector loads (kernels/gather.py)."""
+        i = wp.tid()
+        xi = x[i]
+        vi = v[i]
+        packed[2 * i] = vec4(xi[0], xi[1], xi[2], h[i])
+        packed[2 * i + 1] = vec4(vi[0], vi[1], vi[2], mass[i] / rho[i])
+
     @wp.kernel(module=M, cuda_max_registers=max_registers)
     def velocity_gradient_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                                nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
@@ -151,21 +171,26 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                                corrected: int, p: SPHParams,
                                # outputs
                                grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
-                               correction: wp.array(dtype=mat33)):
+                               correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
         """The listed neighbours of the rows the list holds in full."""
         tid = wp.tid()
         listed = NL.listed(nbr_count, nbr_capacity, tid)
         if listed < 0:  # velocity_gradient_scan's row
             return
         i = nbr_owner[tid]
-        xi = x[i]
-        vi = v[i]
-        hi = h[i]
+        q0 = load4(packed, 2 * i)
+        q1 = load4(packed, 2 * i + 1)
+        xi = vec3(q0[0], q0[1], q0[2])
+        hi = q0[3]
+        vi = vec3(q1[0], q1[1], q1[2])
         L = mat33()
         Mc = mat33()
         for c in range(listed):
             j = nbr[c, tid]
-            dL, dM = D.gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi, corrected, p)
+            p0 = load4(packed, 2 * j)
+            p1 = load4(packed, 2 * j + 1)
+            dL, dM = D.gradient_terms(xi - vec3(p0[0], p0[1], p0[2]), Real(0.5) * (hi + p0[3]), p1[3],
+                                      vec3(p1[0], p1[1], p1[2]) - vi, corrected, p)
             L += dL
             Mc -= dM
         store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
@@ -178,7 +203,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                                corrected: int, p: SPHParams,
                                # outputs
                                grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
-                               correction: wp.array(dtype=mat33)):
+                               correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
         """The grid's candidates for the rows the list does not hold (all of them without a list)."""
         tid = wp.tid()
         if NL.listed(nbr_count, nbr_capacity, tid) >= 0:  # velocity_gradient_list's row
@@ -206,7 +231,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                                  planes: wp.array(dtype=Plane), corrected: int, p: SPHParams,
                                  # outputs
                                  grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
-                                 correction: wp.array(dtype=mat33)):
+                                 correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
         """Adds the mirror images across boundary planes to the sums the list and scan kernels
         left, then finishes (every particle)."""
         tid = wp.tid()
@@ -232,12 +257,12 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
 
     def sequence(capacity: int) -> list:
         """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none)."""
-        kernels = [velocity_gradient_list] if capacity > 0 else []
+        kernels = [pack_gradient, velocity_gradient_list] if capacity > 0 else []
         kernels.append(velocity_gradient_scan)
         if images:
             kernels.append(velocity_gradient_images)
         return kernels
 
-    return SimpleNamespace(velocity_gradient_list=velocity_gradient_list,
+    return SimpleNamespace(pack_gradient=pack_gradient, velocity_gradient_list=velocity_gradient_list, vec4=vec4,
                            velocity_gradient_scan=velocity_gradient_scan,
                            velocity_gradient_images=velocity_gradient_images, sequence=sequence)

@@ -80,7 +80,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import boundary, neighbor_list, sph_kernel
+from . import boundary, gather, neighbor_list, sph_kernel
 from .types import module_name, real_types
 
 
@@ -156,14 +156,24 @@ def build(precision: str) -> SimpleNamespace:
 
 
 
+#: 4-vectors per particle of the packed neighbour data (``pack_neighbours``), with and without
+#: the artificial-stress tensor: (x, h), (v, m), (rho, c, spacing, offset), then sigma/rho^2 B
+#: (9 values) and R (9, with artificial stress) row by row, padded with zeros.
+PACKED_ROW = {True: 8, False: 6}
+
+
 @functools.cache
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True,
                  max_registers: int | None = None) -> SimpleNamespace:
-    """The momentum-energy pair loop as three kernels with one signature, launched in order
-    (``sequence``): ``momentum_energy_list`` walks the stored neighbour list, ``momentum_energy_scan``
-    scans the hash grid for the rows the list does not hold (all rows without a list, the overflowing
-    ones with it), and ``momentum_energy_images`` adds the mirror images across boundary planes and
-    the wall friction. The last kernel to run for a particle writes its CFL dt.
+    """The momentum-energy pair loop as kernels with one signature, launched in order
+    (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
+    ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
+    kernels/gather.py), ``momentum_energy_list`` walks the stored neighbour list,
+    ``momentum_energy_scan`` scans the hash grid for the rows the list does not hold (all rows
+    without a list, the overflowing ones with it), and ``momentum_energy_images`` adds the mirror
+    images across boundary planes and the wall friction. The last kernel to run for a particle
+    writes its CFL dt. The packed copies are exact, and the list and scan loops share the pair
+    arithmetic (``pair_contribution``), so they give the same bits.
 
     ``art``, ``hourglass`` and ``images`` say which optional terms the kernels contain at all
     (``wp.static``: the code of an absent term is not compiled); with a term present, its runtime
@@ -174,14 +184,17 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     registers per thread on CUDA (``__maxnreg__``; spills go to local memory)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
+    vec4 = wp.types.vector(4, Real)
     K = sph_kernel.build(precision)
     B = boundary.build(precision)
     E = build(precision)
     NL = neighbor_list.build(precision)
+    load4 = gather.build(precision)
     Plane = B.Plane
     M = f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
     SUPPORT = sph_kernel.SUPPORT
     ART, HG, FINISH = bool(art), bool(hourglass), not images
+    ROW = PACKED_ROW[ART]
 
     @wp.func(module=M)
     def pair_terms(rij: vec3, hij: Real, vij: vec3, ti: mat33, tj: mat33, ri: mat33, rj: mat33, use_art: int,
@@ -216,13 +229,36 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                     else:
                         fn = wp.pow(f, art_n)
                     fc += (fn - offset_ij) * (rsum @ gw)
-        fs = (ti + tj) @ gw
+        tig = ti @ gw
+        fs = tig + tj @ gw
         de = Real(0.0)
         if corrected != 0:
-            de = -wp.dot(vij, ti @ gw) - Real(0.5) * wp.dot(vij, fc)
+            de = -wp.dot(vij, tig) - Real(0.5) * wp.dot(vij, fc)
         else:
             de = -Real(0.5) * wp.dot(vij, fs + fc)
         return fs + fc, de, av[1]
+
+    @wp.func(module=M)
+    def pair_contribution(rij: vec3, hij: Real, vi: vec3, ti: mat33, ri: mat33, spi: Real, ofi: Real, ci: Real,
+                          rhoi: Real, li: mat33, vj: vec3, mj: Real, rhoj: Real, cj: Real, spj: Real, ofj: Real,
+                          tj: mat33, rj: mat33, lj: mat33, use_art_stress: int, art_n: Real, corrected: int,
+                          hg: Real, p: SPHParams):
+        """m_j times the pair terms of a neighbour within the support, and |mu_ij| (both loops)."""
+        r_j = mat33()
+        sp_ij = Real(0.0)
+        of_ij = Real(0.0)
+        if wp.static(ART):
+            if use_art_stress != 0:
+                r_j = rj
+                sp_ij = Real(0.5) * (spi + spj)
+                of_ij = Real(0.5) * (ofi + ofj)
+        lbar = mat33()
+        if wp.static(HG):
+            if hg > Real(0.0):
+                lbar = Real(0.5) * (li + lj)
+        force, de_j, mu = pair_terms(rij, hij, vi - vj, ti, tj, ri, r_j, use_art_stress, sp_ij, of_ij, art_n,
+                                     corrected, ci, cj, rhoi, rhoj, hg, lbar, p)
+        return mj * force, mj * de_j, mu
 
     @wp.func(module=M)
     def neighbour_terms(j: int, i: int, xi: vec3, vi: vec3, hi: Real, ti: mat33, ri: mat33, spi: Real, ofi: Real,
@@ -232,29 +268,63 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                         art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
                         art_offset: wp.array(dtype=Real), use_art_stress: int, art_n: Real, corrected: int,
                         hg: Real, li: mat33, hg_grad_v: wp.array(dtype=mat33), p: SPHParams):
-        """m_j times the pair terms of neighbour j of i, and |mu_ij|; zero outside the support
-        (grid candidates, and the pairs a Verlet list holds within its skin)."""
+        """The grid scan's neighbour j of i, from the particle arrays: m_j times the pair terms
+        and |mu_ij|; zero outside the support."""
         hij = Real(0.5) * (hi + h[j])
         rij = xi - x[j]
         r = wp.length(rij)
         if j == i or r >= Real(SUPPORT) * hij or r <= Real(0.0):
             return vec3(), Real(0.0), Real(0.0)
         rj = mat33()
-        sp_ij = Real(0.0)
-        of_ij = Real(0.0)
+        spj = Real(0.0)
+        ofj = Real(0.0)
         if wp.static(ART):
             if use_art_stress != 0:
                 rj = art_stress[j]
-                sp_ij = Real(0.5) * (spi + spacing[j])
-                of_ij = Real(0.5) * (ofi + art_offset[j])
-        lbar = mat33()
+                spj = spacing[j]
+                ofj = art_offset[j]
+        lj = mat33()
         if wp.static(HG):
             if hg > Real(0.0):
-                lbar = Real(0.5) * (li + hg_grad_v[j])
-        force, de_j, mu = pair_terms(rij, hij, vi - v[j], ti, stress_term[j], ri, rj, use_art_stress, sp_ij, of_ij,
-                                     art_n, corrected, ci, sound_speed[j], rhoi, rho[j], hg, lbar, p)
-        mj = mass[j]
-        return mj * force, mj * de_j, mu
+                lj = hg_grad_v[j]
+        return pair_contribution(rij, hij, vi, ti, ri, spi, ofi, ci, rhoi, li, v[j], mass[j], rho[j], sound_speed[j],
+                                 spj, ofj, stress_term[j], rj, lj, use_art_stress, art_n, corrected, hg, p)
+
+    @wp.func(module=M)
+    def packed_tensors(packed: wp.array(dtype=vec4), b: int):
+        """sigma/rho^2 B and R from the packed row starting at ``b`` (R = 0 without ``art``)."""
+        q3 = load4(packed, b + 3)
+        q4 = load4(packed, b + 4)
+        q5 = load4(packed, b + 5)
+        t = mat33(q3[0], q3[1], q3[2], q3[3], q4[0], q4[1], q4[2], q4[3], q5[0])
+        rt = mat33()
+        if wp.static(ART):
+            q6 = load4(packed, b + 6)
+            q7 = load4(packed, b + 7)
+            rt = mat33(q5[1], q5[2], q5[3], q6[0], q6[1], q6[2], q6[3], q7[0], q7[1])
+        return t, rt
+
+    @wp.func(module=M)
+    def packed_terms(j: int, xi: vec3, vi: vec3, hi: Real, ti: mat33, ri: mat33, spi: Real, ofi: Real, ci: Real,
+                     rhoi: Real, li: mat33, packed: wp.array(dtype=vec4), use_art_stress: int, art_n: Real,
+                     corrected: int, hg: Real, hg_grad_v: wp.array(dtype=mat33), p: SPHParams):
+        """The list's neighbour j, from its packed row: what ``neighbour_terms`` gives from the arrays."""
+        b = j * ROW
+        q0 = load4(packed, b)
+        hij = Real(0.5) * (hi + q0[3])
+        rij = xi - vec3(q0[0], q0[1], q0[2])
+        r = wp.length(rij)
+        if r >= Real(SUPPORT) * hij or r <= Real(0.0):  # listed pairs within the skin only
+            return vec3(), Real(0.0), Real(0.0)
+        q1 = load4(packed, b + 1)
+        q2 = load4(packed, b + 2)
+        tj, rj = packed_tensors(packed, b)
+        lj = mat33()
+        if wp.static(HG):
+            if hg > Real(0.0):
+                lj = hg_grad_v[j]
+        return pair_contribution(rij, hij, vi, ti, ri, spi, ofi, ci, rhoi, li, vec3(q1[0], q1[1], q1[2]), q1[3],
+                                 q2[0], q2[1], q2[2], q2[3], tj, rj, lj, use_art_stress, art_n, corrected, hg, p)
 
     @wp.func(module=M)
     def particle_tensors(i: int, art_stress: wp.array(dtype=mat33), use_art_stress: int,
@@ -286,7 +356,45 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     # The kernels' common signature (Python cannot share one between function definitions):
     # grid, nbr, nbr_count, nbr_capacity, nbr_owner, x, v, mass, rho, h, h_max, sound_speed, stress_term,
     # material_id, materials, planes, art_stress, spacing, art_offset, art_n, use_art_stress, corrected,
-    # hourglass, hg_grad_v, dt, p; outputs accel, de_dt, mu_signal (n, scratch between the kernels), dt_signal.
+    # hourglass, hg_grad_v, dt, p; outputs accel, de_dt, mu_signal (n, scratch between the kernels), dt_signal,
+    # packed (n PACKED_ROW[art] 4-vectors, written by pack_neighbours for the list kernel).
+
+    @wp.kernel(module=M)
+    def pack_neighbours(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+                        nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
+                        v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                        h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
+                        stress_term: wp.array(dtype=mat33), material_id: wp.array(dtype=wp.int32),
+                        materials: wp.array(dtype=MaterialParams), planes: wp.array(dtype=Plane),
+                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
+                        art_offset: wp.array(dtype=Real), art_n: Real, use_art_stress: int, corrected: int,
+                        hourglass: Real, hg_grad_v: wp.array(dtype=mat33), dt: wp.array(dtype=wp.float64),
+                        p: SPHParams,
+                        # outputs
+                        accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
+                        mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
+                        packed: wp.array(dtype=vec4)):
+        """packed[i ROW + k]: particle i's (x, h), (v, m), (rho, c, spacing, offset), sigma/rho^2 B
+        and (with ``art``) R, four values to a vector."""
+        i = wp.tid()
+        b = i * ROW
+        xi = x[i]
+        vi = v[i]
+        t = stress_term[i]
+        packed[b] = vec4(xi[0], xi[1], xi[2], h[i])
+        packed[b + 1] = vec4(vi[0], vi[1], vi[2], mass[i])
+        packed[b + 2] = vec4(rho[i], sound_speed[i], spacing[i], art_offset[i])
+        packed[b + 3] = vec4(t[0, 0], t[0, 1], t[0, 2], t[1, 0])
+        packed[b + 4] = vec4(t[1, 1], t[1, 2], t[2, 0], t[2, 1])
+        if wp.static(ART):
+            rt = mat33()
+            if use_art_stress != 0:
+                rt = art_stress[i]
+            packed[b + 5] = vec4(t[2, 2], rt[0, 0], rt[0, 1], rt[0, 2])
+            packed[b + 6] = vec4(rt[1, 0], rt[1, 1], rt[1, 2], rt[2, 0])
+            packed[b + 7] = vec4(rt[2, 1], rt[2, 2], Real(0.0), Real(0.0))
+        else:
+            packed[b + 5] = vec4(t[2, 2], Real(0.0), Real(0.0), Real(0.0))
 
     @wp.kernel(module=M, cuda_max_registers=max_registers)
     def momentum_energy_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -301,30 +409,37 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                              p: SPHParams,
                              # outputs
                              accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
-                             mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
-        """The listed neighbours (kernels/neighbor_list.py) of the rows the list holds in full.
-        ``stress_term`` is sigma/rho^2 B from ``effective_stress``."""
+                             mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
+                             packed: wp.array(dtype=vec4)):
+        """The listed neighbours (kernels/neighbor_list.py) of the rows the list holds in full,
+        from ``packed``. ``stress_term`` is sigma/rho^2 B from ``effective_stress``."""
         tid = wp.tid()
         listed = NL.listed(nbr_count, nbr_capacity, tid)
         if listed < 0:  # no list, or more neighbours than it holds: momentum_energy_scan's row
             return
         i = nbr_owner[tid]
-        xi = x[i]
-        vi = v[i]
-        hi = h[i]
-        rhoi = rho[i]
-        ci = sound_speed[i]
-        ti = stress_term[i]
-        spi = spacing[i]
-        ofi = art_offset[i]
-        ri, li = particle_tensors(i, art_stress, use_art_stress, hg_grad_v, hourglass)
+        b = i * ROW
+        q0 = load4(packed, b)
+        q1 = load4(packed, b + 1)
+        q2 = load4(packed, b + 2)
+        xi = vec3(q0[0], q0[1], q0[2])
+        hi = q0[3]
+        vi = vec3(q1[0], q1[1], q1[2])
+        rhoi = q2[0]
+        ci = q2[1]
+        spi = q2[2]
+        ofi = q2[3]
+        ti, ri = packed_tensors(packed, b)
+        li = mat33()
+        if wp.static(HG):
+            if hourglass > Real(0.0):
+                li = hg_grad_v[i]
         a = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
         for c in range(listed):
-            da, dde, mu = neighbour_terms(nbr[c, tid], i, xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
-                                          rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                          use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, p)
+            da, dde, mu = packed_terms(nbr[c, tid], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed,
+                                       use_art_stress, art_n, corrected, hourglass, hg_grad_v, p)
             a += da
             de += dde
             mu_max = wp.max(mu_max, mu)
@@ -343,7 +458,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                              p: SPHParams,
                              # outputs
                              accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
-                             mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
+                             mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
+                             packed: wp.array(dtype=vec4)):
         """The grid's candidates for the rows the list does not hold (all of them without a list)."""
         tid = wp.tid()
         if NL.listed(nbr_count, nbr_capacity, tid) >= 0:  # momentum_energy_list's row
@@ -384,7 +500,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                                hg_grad_v: wp.array(dtype=mat33), dt: wp.array(dtype=wp.float64), p: SPHParams,
                                # outputs
                                accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
-                               mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real)):
+                               mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
+                               packed: wp.array(dtype=vec4)):
         """Adds the mirror images across boundary planes (kernels/boundary.py) and the wall friction
         to what the list and scan kernels wrote, then the CFL dt (every particle)."""
         tid = wp.tid()
@@ -440,11 +557,12 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
 
     def sequence(capacity: int) -> list:
         """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none)."""
-        kernels = [momentum_energy_list] if capacity > 0 else []
+        kernels = [pack_neighbours, momentum_energy_list] if capacity > 0 else []
         kernels.append(momentum_energy_scan)
         if images:
             kernels.append(momentum_energy_images)
         return kernels
 
-    return SimpleNamespace(momentum_energy_list=momentum_energy_list, momentum_energy_scan=momentum_energy_scan,
-                           momentum_energy_images=momentum_energy_images, sequence=sequence)
+    return SimpleNamespace(pack_neighbours=pack_neighbours, momentum_energy_list=momentum_energy_list,
+                           momentum_energy_scan=momentum_energy_scan, momentum_energy_images=momentum_energy_images,
+                           sequence=sequence, row=ROW, vec4=vec4)

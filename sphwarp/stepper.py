@@ -162,6 +162,11 @@ class Stepper:
         self.art_stress = wp.zeros(n, dtype=T.mat33, device=self.device)
         self.correction = wp.zeros(n, dtype=T.mat33, device=self.device)  # B_i (gradient_correction)
         self.mu_signal = wp.zeros(n, dtype=T.Real, device=self.device)  # max_j |mu_ij|, for the image kernel
+        # what the list loops gather per neighbour, packed for vector loads (kernels/gather.py)
+        self.packed_gradient = wp.zeros(2 * n if config.neighbor_list else 0, dtype=self.k_pairs.vec4,
+                                        device=self.device)
+        self.packed = wp.zeros(n * self.k_pairs.row if config.neighbor_list else 0, dtype=self.k_pairs.vec4,
+                               device=self.device)
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)
         self.reordered_at = wp.array([-1], dtype=wp.int64, device=self.device)  # step of the last reorder
@@ -205,7 +210,7 @@ class Stepper:
         g = self.grid
         return [g.id, g.nbr, g.count, g.capacity, g.owner, x, v, self.model.mass, rho, h, self.h_max,
                 self.model.planes, int(self.config.gradient_correction), self.params,
-                out.velocity_gradient, out.density_rate, self.correction]
+                out.velocity_gradient, out.density_rate, self.correction, self.packed_gradient]
 
     def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
         inputs = self.gradient_inputs(x, v, rho, h, out)
@@ -261,7 +266,7 @@ class Stepper:
                 self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing, m.art_offset,
                 self.T.Real(cfg.artificial_stress_exponent), int(cfg.artificial_stress > 0.0),
                 int(cfg.gradient_correction), self.T.Real(cfg.hourglass), out.velocity_gradient, clock.dt,
-                self.params, out.acceleration, out.energy_rate, self.mu_signal, clock.dt_signal]
+                self.params, out.acceleration, out.energy_rate, self.mu_signal, clock.dt_signal, self.packed]
 
     def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
         inputs = self.momentum_inputs(x, v, rho, h, sound_speed, clock, out)

@@ -276,7 +276,8 @@ def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0,
     grad_v, drho = s.out("tensor"), s.out("scalar")
     args = dict(nb, x=x, v=s.arr("v"), mass=s.arr("mass"), rho=s.arr("rho"), h=s.arr("h"), h_max=s.h_max_array(),
                 corrected=corrected, p=sph_params(s.precision, s.d, kernel), grad_v=grad_v, drho_dt=drho,
-                correction=s.out("tensor"))  # also the list and scan kernels' scratch for the image kernel
+                correction=s.out("tensor"),  # also the list and scan kernels' scratch for the image kernel
+                packed=wp.zeros(2 * s.n, dtype=density_kernels.gradient_kernels(s.precision).vec4, device=s.device))
     for k in density_kernels.gradient_kernels(s.precision, **specialise).sequence(capacity_of(nb)):
         launch(k, s.n, s.device, **args)
     return grad_v.numpy().astype(np.float64), drho.numpy().astype(np.float64)
@@ -569,7 +570,9 @@ def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbo
                 materials=material_array(s.material_names, s.precision, s.device),
                 corrected=int(correction is not None), p=sph_params(s.precision, s.d, kernel, **av), accel=accel,
                 de_dt=de, mu_signal=s.out("scalar"), dt_signal=dt_signal)
-    for k in momentum_kernels.pair_kernels(s.precision, **specialise).sequence(capacity_of(nb)):
+    kernels = momentum_kernels.pair_kernels(s.precision, **specialise)
+    args["packed"] = wp.zeros(s.n * kernels.row, dtype=kernels.vec4, device=s.device)
+    for k in kernels.sequence(capacity_of(nb)):
         launch(k, s.n, s.device, **args)
     return accel.numpy().astype(np.float64), de.numpy().astype(np.float64), float(dt_signal.numpy()[0])
 
