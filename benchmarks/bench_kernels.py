@@ -41,11 +41,12 @@ def time_launches(kernel, inputs, n, device, block_dim, launches, repeats) -> li
     out = []
     for _ in range(repeats):
         if dev.is_cuda:
-            start, end = wp.Event(enable_timing=True), wp.Event(enable_timing=True)
-            wp.record_event(start)
+            start, end = wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
+            stream = wp.get_stream(dev)
+            stream.record_event(start)
             for _ in range(launches):
                 wp.launch(kernel, dim=n, inputs=inputs, device=device, block_dim=block_dim)
-            wp.record_event(end)
+            stream.record_event(end)
             wp.synchronize_device(device)
             out.append(wp.get_event_elapsed_time(start, end) / launches)
         else:
