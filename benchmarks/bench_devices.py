@@ -12,6 +12,9 @@ integrator needs: one, for the kick-drift-kick scheme). Prints a markdown table,
 ``--search list,grid --skins 0.1,0`` compares the neighbour searches: the Verlet list (the
 default, skin 0.1 of 2h), the list rebuilt every step, and every pair loop scanning the grid;
 each timed run of ``--steps`` steps is one chunk (the list is rebuilt at its start), as in a run.
+The pair loops' launch settings on CUDA come from the environment (``SPHWARP_PAIR_BLOCK_DIM``,
+``SPHWARP_PAIR_MAX_REGISTERS``, ``SPHWARP_GRADIENT_MAX_REGISTERS``: sphwarp/stepper.py
+``cuda_tuning``); benchmarks/bench_kernels.py prints the fastest as such a line.
 """
 
 from __future__ import annotations
