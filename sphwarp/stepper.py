@@ -167,6 +167,9 @@ class Stepper:
                                         device=self.device)
         self.packed = wp.zeros(n * self.k_pairs.row if config.neighbor_list else 0, dtype=self.k_pairs.vec4,
                                device=self.device)
+        for buf in (self.packed, self.packed_gradient):  # the 128-bit loads need 16-byte alignment
+            if cuda and buf.ptr is not None and buf.ptr % 16 != 0:
+                raise RuntimeError(f"packed neighbour data at {buf.ptr:#x} is not 16-byte aligned (kernels/gather.py)")
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)
         self.reordered_at = wp.array([-1], dtype=wp.int64, device=self.device)  # step of the last reorder
