@@ -12,9 +12,10 @@
   density jumps such as nylon on basalt): d rho_i/dt = -rho_i tr(L_i).
 
 Neighbours include the mirror images across boundary planes (kernels/boundary.py). The
-velocity-gradient loop is three kernels like the momentum loop's (``gradient_kernels``): the
-stored neighbour list (kernels/neighbor_list.py), a grid scan for the particles the list does not
-hold, and the mirror images, which finish (the inverse of M needs every neighbour's term).
+velocity-gradient loop is three kernels like the momentum loop's (``gradient_kernels``), after a
+pre-pass that packs what the list loop gathers: the stored neighbour list
+(kernels/neighbor_list.py), a grid scan for the particles the list does not hold, and the mirror
+images, which finish (the inverse of M needs every neighbour's term).
 List and scan visit the same neighbours in the same order. Particles are visited in hash-grid
 cell order (``hash_grid_point_id``) for memory locality.
 """
@@ -114,7 +115,7 @@ def build(precision: str) -> SimpleNamespace:
 
 @functools.cache
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None) -> SimpleNamespace:
-    """The velocity-gradient loop as three kernels with one signature, launched in order
+    """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (2 n 4-vectors,
     one vector load each), ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the

@@ -67,7 +67,8 @@ It also writes the per-particle factor t_i = sigma_i / rho_i^2 B_i (B = I uncorr
 pair loop forms (t_i + t_j) grad_i W_ij with one 3x3 load per neighbour and no division:
 the corrected and the plain stress terms then cost the same.
 
-The pair loop is three kernels (``pair_kernels``): one walks the stored neighbour list
+The pair loop is three kernels (``pair_kernels``), after a pre-pass that packs what the list loop
+gathers per neighbour for vector loads (kernels/gather.py): one walks the stored neighbour list
 (kernels/neighbor_list.py), one scans the hash grid for the particles the list does not hold (no
 list, or more neighbours than it has room for), one adds the mirror images near boundary planes
 and finishes with the CFL dt. One loop per kernel, and on CUDA no code for the terms a run does not

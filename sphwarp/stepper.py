@@ -20,7 +20,6 @@ import dataclasses
 import os
 
 import numpy as np
-
 import warp as wp
 
 from sphwarp.kernels import damage as damage_kernels
@@ -163,7 +162,7 @@ class Stepper:
         self.correction = wp.zeros(n, dtype=T.mat33, device=self.device)  # B_i (gradient_correction)
         self.mu_signal = wp.zeros(n, dtype=T.Real, device=self.device)  # max_j |mu_ij|, for the image kernel
         # what the list loops gather per neighbour, packed for vector loads (kernels/gather.py)
-        self.packed_gradient = wp.zeros(2 * n if config.neighbor_list else 0, dtype=self.k_pairs.vec4,
+        self.packed_gradient = wp.zeros(2 * n if config.neighbor_list else 0, dtype=self.k_gradient.vec4,
                                         device=self.device)
         self.packed = wp.zeros(n * self.k_pairs.row if config.neighbor_list else 0, dtype=self.k_pairs.vec4,
                                device=self.device)
