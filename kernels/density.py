@@ -117,8 +117,8 @@ def build(precision: str) -> SimpleNamespace:
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None) -> SimpleNamespace:
     """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
-    ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (2 n 4-vectors,
-    one vector load each), ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the
+    ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
+    n 4-vectors, one vector load each; planes, not rows, for the reason ``pair_kernels`` gives), ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the
     hash grid for the rows the list does not hold, and ``velocity_gradient_images`` adds the mirror
     images and finishes. Without ``images`` (no code for them: fewer registers), the first two
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
@@ -156,13 +156,14 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                       # outputs
                       grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
                       correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
-        """packed[2 i] = (x_i, h_i), packed[2 i + 1] = (v_i, m_i / rho_i): what the list loop
-        gathers per neighbour, two vector loads (kernels/gather.py)."""
+        """packed[i] = (x_i, h_i), packed[n + i] = (v_i, m_i / rho_i): what the list loop gathers per
+        neighbour, two vector loads (kernels/gather.py)."""
         i = wp.tid()
+        n = x.shape[0]
         xi = x[i]
         vi = v[i]
-        packed[2 * i] = vec4(xi[0], xi[1], xi[2], h[i])
-        packed[2 * i + 1] = vec4(vi[0], vi[1], vi[2], mass[i] / rho[i])
+        packed[i] = vec4(xi[0], xi[1], xi[2], h[i])
+        packed[n + i] = vec4(vi[0], vi[1], vi[2], mass[i] / rho[i])
 
     @wp.kernel(module=M, cuda_max_registers=max_registers)
     def velocity_gradient_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -179,8 +180,9 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         if listed < 0:  # velocity_gradient_scan's row
             return
         i = nbr_owner[tid]
-        q0 = load4(packed, 2 * i)
-        q1 = load4(packed, 2 * i + 1)
+        n = x.shape[0]
+        q0 = load4(packed, i)
+        q1 = load4(packed, n + i)
         xi = vec3(q0[0], q0[1], q0[2])
         hi = q0[3]
         vi = vec3(q1[0], q1[1], q1[2])
@@ -188,8 +190,8 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         Mc = mat33()
         for c in range(listed):
             j = nbr[c, tid]
-            p0 = load4(packed, 2 * j)
-            p1 = load4(packed, 2 * j + 1)
+            p0 = load4(packed, j)
+            p1 = load4(packed, n + j)
             dL, dM = D.gradient_terms(xi - vec3(p0[0], p0[1], p0[2]), Real(0.5) * (hi + p0[3]), p1[3],
                                       vec3(p1[0], p1[1], p1[2]) - vi, corrected, p)
             L += dL

@@ -164,7 +164,9 @@ def build(precision: str) -> SimpleNamespace:
 
 #: 4-vectors per particle of the packed neighbour data (``pack_neighbours``), with and without
 #: the artificial-stress tensor: (x, h), (v, m), (rho, c, spacing, offset), then sigma/rho^2 B
-#: (9 values) and R (9, with artificial stress) row by row, padded with zeros.
+#: (9 values) and R (9, with artificial stress) row by row, padded with zeros. They are stored
+#: plane by plane (vector k of particle j at ``k n + j``), not particle by particle: see
+#: ``pair_kernels``.
 PACKED_ROW = {True: 8, False: 6}
 
 
@@ -180,6 +182,15 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     images across boundary planes and the wall friction. The last kernel to run for a particle
     writes its CFL dt. The packed copies are exact, and the list and scan loops share the pair
     arithmetic (``pair_contribution``), so they give the same bits.
+
+    The packed data is a structure of arrays of 4-vectors: ``PACKED_ROW[art]`` planes of n
+    vectors, vector k of particle j at ``k n + j``. On a GPU a warp's gather instruction costs the
+    L1 one pass (wavefront) per distinct 128-byte line its 32 threads touch. At one list entry the
+    32 threads of a warp (cell-ordered particles, their lists built in the same cell order) read
+    neighbours that lie within a few dozen consecutive particles: with one 128-byte row per
+    particle each load touches one line per distinct neighbour, eight loads per neighbour the same
+    lines eight times over; with planes of 16-byte vectors eight neighbours share a line, so the
+    same eight loads make up to eight times fewer passes for the same instructions and bytes.
 
     ``art``, ``hourglass`` and ``images`` say which optional terms the kernels contain at all
     (``wp.static``: the code of an absent term is not compiled); with a term present, its runtime
@@ -297,34 +308,33 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                                  spj, ofj, stress_term[j], rj, lj, use_art_stress, art_n, corrected, hg, p)
 
     @wp.func(module=M)
-    def packed_tensors(packed: wp.array(dtype=vec4), b: int):
-        """sigma/rho^2 B and R from the packed row starting at ``b`` (R = 0 without ``art``)."""
-        q3 = load4(packed, b + 3)
-        q4 = load4(packed, b + 4)
-        q5 = load4(packed, b + 5)
+    def packed_tensors(packed: wp.array(dtype=vec4), j: int, n: int):
+        """sigma/rho^2 B and R of particle ``j`` from ``packed`` (n particles; R = 0 without ``art``)."""
+        q3 = load4(packed, 3 * n + j)
+        q4 = load4(packed, 4 * n + j)
+        q5 = load4(packed, 5 * n + j)
         t = mat33(q3[0], q3[1], q3[2], q3[3], q4[0], q4[1], q4[2], q4[3], q5[0])
         rt = mat33()
         if wp.static(ART):
-            q6 = load4(packed, b + 6)
-            q7 = load4(packed, b + 7)
+            q6 = load4(packed, 6 * n + j)
+            q7 = load4(packed, 7 * n + j)
             rt = mat33(q5[1], q5[2], q5[3], q6[0], q6[1], q6[2], q6[3], q7[0], q7[1])
         return t, rt
 
     @wp.func(module=M)
     def packed_terms(j: int, xi: vec3, vi: vec3, hi: Real, ti: mat33, ri: mat33, spi: Real, ofi: Real, ci: Real,
-                     rhoi: Real, li: mat33, packed: wp.array(dtype=vec4), use_art_stress: int, art_n: Real,
+                     rhoi: Real, li: mat33, packed: wp.array(dtype=vec4), n: int, use_art_stress: int, art_n: Real,
                      corrected: int, hg: Real, hg_grad_v: wp.array(dtype=mat33), p: SPHParams):
-        """The list's neighbour j, from its packed row: what ``neighbour_terms`` gives from the arrays."""
-        b = j * ROW
-        q0 = load4(packed, b)
+        """The list's neighbour j, from ``packed``: what ``neighbour_terms`` gives from the arrays."""
+        q0 = load4(packed, j)
         hij = Real(0.5) * (hi + q0[3])
         rij = xi - vec3(q0[0], q0[1], q0[2])
         r = wp.length(rij)
         if r >= Real(SUPPORT) * hij or r <= Real(0.0):  # listed pairs within the skin only
             return vec3(), Real(0.0), Real(0.0)
-        q1 = load4(packed, b + 1)
-        q2 = load4(packed, b + 2)
-        tj, rj = packed_tensors(packed, b)
+        q1 = load4(packed, n + j)
+        q2 = load4(packed, 2 * n + j)
+        tj, rj = packed_tensors(packed, j, n)
         lj = mat33()
         if wp.static(HG):
             if hg > Real(0.0):
@@ -363,7 +373,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     # grid, nbr, nbr_count, nbr_capacity, nbr_owner, x, v, mass, rho, h, h_max, sound_speed, stress_term,
     # material_id, materials, planes, art_stress, spacing, art_offset, art_n, use_art_stress, corrected,
     # hourglass, hg_grad_v, dt, p; outputs accel, de_dt, mu_signal (n, scratch between the kernels), dt_signal,
-    # packed (n PACKED_ROW[art] 4-vectors, written by pack_neighbours for the list kernel).
+    # packed (PACKED_ROW[art] planes of n 4-vectors, written by pack_neighbours for the list kernel).
 
     @wp.kernel(module=M)
     def pack_neighbours(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -380,27 +390,27 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                         accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
                         mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
                         packed: wp.array(dtype=vec4)):
-        """packed[i ROW + k]: particle i's (x, h), (v, m), (rho, c, spacing, offset), sigma/rho^2 B
-        and (with ``art``) R, four values to a vector."""
+        """packed[k n + i], k = 0 .. ROW - 1: particle i's (x, h), (v, m), (rho, c, spacing, offset),
+        sigma/rho^2 B and (with ``art``) R, four values to a vector."""
         i = wp.tid()
-        b = i * ROW
+        n = x.shape[0]
         xi = x[i]
         vi = v[i]
         t = stress_term[i]
-        packed[b] = vec4(xi[0], xi[1], xi[2], h[i])
-        packed[b + 1] = vec4(vi[0], vi[1], vi[2], mass[i])
-        packed[b + 2] = vec4(rho[i], sound_speed[i], spacing[i], art_offset[i])
-        packed[b + 3] = vec4(t[0, 0], t[0, 1], t[0, 2], t[1, 0])
-        packed[b + 4] = vec4(t[1, 1], t[1, 2], t[2, 0], t[2, 1])
+        packed[i] = vec4(xi[0], xi[1], xi[2], h[i])
+        packed[n + i] = vec4(vi[0], vi[1], vi[2], mass[i])
+        packed[2 * n + i] = vec4(rho[i], sound_speed[i], spacing[i], art_offset[i])
+        packed[3 * n + i] = vec4(t[0, 0], t[0, 1], t[0, 2], t[1, 0])
+        packed[4 * n + i] = vec4(t[1, 1], t[1, 2], t[2, 0], t[2, 1])
         if wp.static(ART):
             rt = mat33()
             if use_art_stress != 0:
                 rt = art_stress[i]
-            packed[b + 5] = vec4(t[2, 2], rt[0, 0], rt[0, 1], rt[0, 2])
-            packed[b + 6] = vec4(rt[1, 0], rt[1, 1], rt[1, 2], rt[2, 0])
-            packed[b + 7] = vec4(rt[2, 1], rt[2, 2], Real(0.0), Real(0.0))
+            packed[5 * n + i] = vec4(t[2, 2], rt[0, 0], rt[0, 1], rt[0, 2])
+            packed[6 * n + i] = vec4(rt[1, 0], rt[1, 1], rt[1, 2], rt[2, 0])
+            packed[7 * n + i] = vec4(rt[2, 1], rt[2, 2], Real(0.0), Real(0.0))
         else:
-            packed[b + 5] = vec4(t[2, 2], Real(0.0), Real(0.0), Real(0.0))
+            packed[5 * n + i] = vec4(t[2, 2], Real(0.0), Real(0.0), Real(0.0))
 
     @wp.kernel(module=M, cuda_max_registers=max_registers)
     def momentum_energy_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -424,10 +434,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         if listed < 0:  # no list, or more neighbours than it holds: momentum_energy_scan's row
             return
         i = nbr_owner[tid]
-        b = i * ROW
-        q0 = load4(packed, b)
-        q1 = load4(packed, b + 1)
-        q2 = load4(packed, b + 2)
+        n = x.shape[0]
+        q0 = load4(packed, i)
+        q1 = load4(packed, n + i)
+        q2 = load4(packed, 2 * n + i)
         xi = vec3(q0[0], q0[1], q0[2])
         hi = q0[3]
         vi = vec3(q1[0], q1[1], q1[2])
@@ -435,7 +445,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         ci = q2[1]
         spi = q2[2]
         ofi = q2[3]
-        ti, ri = packed_tensors(packed, b)
+        ti, ri = packed_tensors(packed, i, n)
         li = mat33()
         if wp.static(HG):
             if hourglass > Real(0.0):
@@ -444,7 +454,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         de = Real(0.0)
         mu_max = Real(0.0)
         for c in range(listed):
-            da, dde, mu = packed_terms(nbr[c, tid], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed,
+            da, dde, mu = packed_terms(nbr[c, tid], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed, n,
                                        use_art_stress, art_n, corrected, hourglass, hg_grad_v, p)
             a += da
             de += dde
