@@ -40,6 +40,7 @@ N_AT_1MM = 1.28e5 + 340
 STAGES = {
     "build_neighbor_grid": "neighbour grid",
     "build_neighbor_list": "neighbour grid",  # grid + stored list: the neighbour search
+    "build_neighbours": "neighbour grid",  # the same with a live Verlet list (grid only when needed)
     "eval_summation_density": "density",
     "eval_velocity_gradient": "density",  # continuity + velocity gradient: one pair loop
     "update_particles": "EOS + stress + damage",  # one fused pass (kernels/particle.py)

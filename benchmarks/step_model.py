@@ -13,7 +13,8 @@ CPU with ``wp.launch`` recorded; for every launch of the step:
   the entries its rows hold (4 bytes each). Grid-scan and mirror-image kernels count only their
   row test (4 bytes per particle) plus full traffic for the rows they compute (overflowing rows).
   ``wp.HashGrid.build`` is not a launch: it is modelled as a key per point and a radix sort of
-  (key, index) pairs, 12 + 8 + 4 x 16 + 8 bytes per particle.
+  (key, index) pairs, 12 + 8 + 4 x 16 + 8 bytes per particle, on the list's builds only where
+  the stepper skips it while the list lives (``Stepper.skip_grid``).
 - flops: the kernel's PTX, compiled here by NVRTC for sm_90 (the build the stepper uses on
   CUDA), counted the way Nsight Compute counts them (add, sub, mul: 1; fma: 2; at the PTX level,
   so a division or a square root is one special instruction, listed apart). Instructions of a
@@ -368,10 +369,12 @@ def model(size: float, precision: str, card: str, builds_per_step: float = 0.2) 
                      "unroll": unroll, "bytes_by_argument": {k: v / n for k, v in per_arg.items()},
                      "floor_us_at_1e6": 1e6 / n * max(t_mem, t_flop) * 1e6,
                      "bound": "memory" if t_mem >= t_flop else "compute"})
-    rows.append({"kernel": "HashGrid.build (modelled)", "dim": n, "bytes_per_particle": float(HASHGRID_BYTES),
+    # with a live Verlet list the grid is built only on the list's builds (Stepper.build_neighbours)
+    grid_share = builds_per_step if st.skip_grid and st.grid.verlet else 1.0
+    rows.append({"kernel": "HashGrid.build (modelled)", "dim": n, "bytes_per_particle": grid_share * HASHGRID_BYTES,
                  "gathered_bytes_per_particle": 0.0,
                  "flops_per_particle": 0.0, "iterations": 0.0,
-                 "floor_us_at_1e6": 1e6 * HASHGRID_BYTES / c["bandwidth"] * 1e6, "bound": "memory"})
+                 "floor_us_at_1e6": grid_share * 1e6 * HASHGRID_BYTES / c["bandwidth"] * 1e6, "bound": "memory"})
     launches = len(rows)
     floor_s = sum(r["floor_us_at_1e6"] for r in rows) * 1e-6 + launches * c["launch"]
     return {"card": card, "precision": precision, "particles": n, "listed_per_row": listed,

@@ -24,8 +24,9 @@ particle has moved by d_i since the build with 2 d_i + 2 max(h_i - h_i,build, 0)
 every pair with r_ij < 2 h_ij now is still listed (r_build <= r_now + d_i + d_j and
 d_i + d_j + 2 dh_ij <= s), and the loops skip the listed pairs outside the support. The thread of
 row ``tid`` works on particle ``owner[tid]`` (the grid's point of that thread at the build), in the
-builder and in the loops, so a row stays with its particle while the grid is rebuilt every step
-for the grid scans (overflowing particles, mirror images). ``rebuild[0]`` switches the builder
+builder and in the loops, so a row stays with its particle while the grid is rebuilt for the grid
+scans (overflowing particles, mirror images); where no loop scans it, the stepper skips the grid
+build while the list lives (``grid_needed``, sphwarp/stepper.py). ``rebuild[0]`` switches the builder
 on: the host sets it at the start of every chunk of steps (so interrupted and resumed runs rebuild
 on the same steps), ``list_stale`` when the skin is used up, and the stepper clears it after the
 build. No host synchronisation either way.
@@ -112,5 +113,17 @@ def build(precision: str) -> SimpleNamespace:
         if used > skin:
             rebuild[0] = 1  # every writer stores the same value
 
+    @wp.kernel(module=M)
+    def grid_needed(rebuild: wp.array(dtype=wp.int32), count_max: wp.array(dtype=wp.int32), capacity: int,
+                    # outputs
+                    need: wp.array(dtype=wp.int32)):
+        """need[0] = 1 if this evaluation reads the hash grid with a live list: the list is rebuilt
+        (``rebuild``) or a row overflowed it since the last forced build (``count_max`` > capacity:
+        the loops scan the grid for that row)."""
+        flag = 0
+        if rebuild[0] != 0 or count_max[0] > capacity:
+            flag = 1
+        need[0] = flag
+
     return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale, listed=listed,
-                           list_particle=list_particle)
+                           list_particle=list_particle, grid_needed=grid_needed)

@@ -76,6 +76,7 @@ class NeighborGrid:
         self.h_ref = wp.zeros(n, dtype=real, device=device)
         self.h_max_ref = wp.zeros(1, dtype=real, device=device)
         self.rebuild = wp.ones(1, dtype=wp.int32, device=device)  # the next build_list builds
+        self.need_grid = wp.ones(1, dtype=wp.int32, device=device)  # see grid_needed
         self.build_count = wp.zeros(1, dtype=wp.int32, device=device)  # list builds so far (diagnostics)
         self.nbr = None
         self._allocate(list_capacity)
@@ -97,18 +98,36 @@ class NeighborGrid:
         """The hash grid only."""
         self.grid.build(positions, self.cell_size)
 
-    def build_list(self, positions: wp.array, h: wp.array, h_max: wp.array) -> None:
+    @property
+    def verlet(self) -> bool:
+        """True if the list is kept over several evaluations (a list with a skin)."""
+        return self.capacity > 0 and self.skin > 0.0
+
+    def mark_stale(self, positions: wp.array, h: wp.array) -> None:
+        """Set the rebuild flag if a particle has used up the skin (a Verlet list only)."""
+        if self.verlet:
+            wp.launch(self.kernels.list_stale, dim=self.n,
+                      inputs=[positions, h, self.x_ref, self.h_ref, self._real(self.skin)],
+                      outputs=[self.rebuild], device=self.device)
+
+    def grid_needed(self) -> wp.array:
+        """After :meth:`mark_stale`: a device flag, 1 if this evaluation's loops read the hash grid
+        (the list is rebuilt, or a row overflows it), for ``wp.capture_if``."""
+        wp.launch(self.kernels.grid_needed, dim=1, inputs=[self.rebuild, self.count_max, self.capacity],
+                  outputs=[self.need_grid], device=self.device)
+        return self.need_grid
+
+    def build_list(self, positions: wp.array, h: wp.array, h_max: wp.array, checked: bool = False) -> None:
         """The neighbour list for the grid last built from ``positions`` (no host synchronisation).
         Without a skin it is built every time; with one, only when the host asked for it
-        (:meth:`force_rebuild`) or a particle has used up the skin (kernels/neighbor_list.py)."""
+        (:meth:`force_rebuild`) or a particle has used up the skin (kernels/neighbor_list.py;
+        ``checked``: :meth:`mark_stale` has run already)."""
         if self.capacity <= 0:
             return
-        K = self.kernels
         if self.skin <= 0.0:
             self.count_max.zero_()
-        else:
-            wp.launch(K.list_stale, dim=self.n, inputs=[positions, h, self.x_ref, self.h_ref, self._real(self.skin)],
-                      outputs=[self.rebuild], device=self.device)
+        elif not checked:
+            self.mark_stale(positions, h)
         self._launch_build(positions, h, h_max)
         if self.skin > 0.0:
             self.rebuild.zero_()

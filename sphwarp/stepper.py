@@ -167,6 +167,13 @@ class Stepper:
         for buf in (self.packed, self.packed_gradient):  # the 128-bit loads need 16-byte alignment
             if cuda and buf.ptr is not None and buf.ptr % 16 != 0:
                 raise RuntimeError(f"packed neighbour data at {buf.ptr:#x} is not 16-byte aligned (kernels/gather.py)")
+        # With a Verlet list, no summation density and no boundary planes, the loops read the hash
+        # grid only on the evaluations that rebuild the list or have an overflowing row, so the
+        # grid is built only then (wp.capture_if: a conditional node of the CUDA graph, which needs
+        # CUDA 12.4; SPHWARP_SKIP_GRID=0 builds it at every evaluation).
+        self.skip_grid = (config.density != "summation" and not has_planes
+                          and os.environ.get("SPHWARP_SKIP_GRID", "1") != "0"
+                          and (not cuda or wp.is_conditional_graph_supported()))
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)
         self.reordered_at = wp.array([-1], dtype=wp.int64, device=self.device)  # step of the last reorder
@@ -184,6 +191,15 @@ class Stepper:
 
     def build_neighbor_list(self, x: wp.array, h: wp.array) -> None:
         self.grid.build_list(x, h, self.h_max)
+
+    def build_neighbours(self, x: wp.array, h: wp.array) -> None:
+        """The neighbour search with a live Verlet list where only the list's rebuilds and
+        overflowing rows read the hash grid (``skip_grid``): the skin check, the grid only when
+        this evaluation needs it (a conditional node in a CUDA graph), then the list (built only
+        if stale)."""
+        self.grid.mark_stale(x, h)
+        wp.capture_if(self.grid.grid_needed(), on_true=self.grid.build, positions=x)
+        self.grid.build_list(x, h, self.h_max, checked=True)
 
     def refresh_neighbor_list(self) -> None:
         """Between steps: the next rate evaluation rebuilds the neighbour list (a Verlet list is
@@ -318,14 +334,18 @@ class Stepper:
         density, ``out.density`` is computed here from the positions."""
         cfg = self.config
         self.reset_dt_signal(clock)
-        self.build_neighbor_grid(x)
-        if cfg.density == "summation":
-            self.eval_summation_density(x, out.smoothing_length, out.density)
-        rho = out.density
-        if cfg.adaptive_h:
-            self.eval_smoothing_length(rho, out.smoothing_length)
-        h = out.smoothing_length
-        self.build_neighbor_list(x, h)
+        if self.skip_grid and self.grid.verlet:
+            if cfg.adaptive_h:
+                self.eval_smoothing_length(out.density, out.smoothing_length)
+            self.build_neighbours(x, out.smoothing_length)
+        else:
+            self.build_neighbor_grid(x)
+            if cfg.density == "summation":
+                self.eval_summation_density(x, out.smoothing_length, out.density)
+            if cfg.adaptive_h:
+                self.eval_smoothing_length(out.density, out.smoothing_length)
+            self.build_neighbor_list(x, out.smoothing_length)
+        rho, h = out.density, out.smoothing_length
         self.eval_velocity_gradient(x, v_grad, rho, h, out)
         self.update_particles(e, clock, out, advance)
         self.eval_momentum_energy(x, v, rho, h, out.sound_speed, clock, out)

@@ -86,12 +86,14 @@ class Watchdog:
 
     # -- device passes -----------------------------------------------------------------------
     def max_neighbours(self) -> int | None:
-        """The largest neighbour count, through the stepper's hash grid (built for the current
-        positions by the last rate evaluation); None when the stepper has no grid."""
+        """The largest neighbour count, through the stepper's hash grid (built here for the
+        current positions: with a live Verlet list the step may not have built it); None when the
+        stepper has no grid."""
         st, s = self.sim.stepper, self.sim.state
         grid = getattr(st, "grid", None)
         if grid is None or getattr(st, "h_max", None) is None:
             return None
+        st.build_neighbor_grid(s.position)
         self.neighbours_max.zero_()
         wp.launch(self.K.neighbour_count, dim=self.sim.n_particles,
                   inputs=[grid.id, s.position, s.smoothing_length, st.h_max],
@@ -268,10 +270,11 @@ class Watchdog:
 
 def body_overlaps(sim) -> list[str]:
     """Warnings for bodies that overlap at the start: particles of two bodies closer than half
-    the smaller lattice spacing (through the stepper's grid, built for the initial positions)."""
+    the smaller lattice spacing (through the stepper's grid, built here for the positions)."""
     st = sim.stepper
     if getattr(st, "grid", None) is None or len(sim.scenario.bodies) < 2:
         return []
+    st.build_neighbor_grid(sim.state.position)
     K = diag_kernels.build(sim.precision)
     n, dev = sim.n_particles, sim.device
     T = sim.stepper_types

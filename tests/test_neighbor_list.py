@@ -282,3 +282,59 @@ def test_resume_rebuilds_the_list_the_run_had(tmp_path):
     assert res.stepper.grid.list_builds() == g.list_builds()  # rebuilt on the same steps
     for k in ("position", "velocity", "internal_energy", "deviatoric_stress", "density"):
         np.testing.assert_array_equal(res.field(k), ref.field(k), err_msg=k)
+
+
+def _counting_grid_builds(sim) -> list:
+    """Count the hash-grid builds of ``sim``'s stepper from now on (a list of one counter)."""
+    g = sim.stepper.grid
+    calls = [0]
+    build = g.build
+
+    def counted(positions):
+        calls[0] += 1
+        build(positions)
+
+    g.build = counted
+    return calls
+
+
+def test_hash_grid_built_only_when_the_list_needs_it():
+    """With a live Verlet list (no planes, continuity density) the loops read the hash grid only
+    when the list is rebuilt or a row overflows it, so the stepper builds the grid only then
+    (``Stepper.build_neighbours``, wp.capture_if). The colliding blocks without their wall,
+    float32, skin 0.2, 30 steps: with the skip the grid is built exactly on the list's builds
+    (fewer than one per step), without it at every step, and the states agree bit for bit; with
+    a list too short for some rows (no growth between steps) the grid is built at every step and
+    the states again equal the run that builds it always."""
+    import tomllib
+
+    data = tomllib.loads(COLLIDE)
+    data.pop("boundaries")
+    data["sph"]["neighbor_skin"] = 0.2
+    runs, grid_builds, list_builds = {}, {}, {}
+    for short in (False, True):
+        for skip in (True, False):
+            sim = Simulation.from_dict(data, device="cpu")
+            st = sim.stepper
+            assert st.skip_grid  # the default where nothing else reads the grid
+            st.skip_grid = skip
+            if short:  # some rows overflow: the loops scan the grid for them
+                counts = st.grid.counts()
+                st.grid._allocate(int(np.percentile(counts, 50)))
+                st.grid.force_rebuild()
+            calls = _counting_grid_builds(sim)
+            b0 = st.grid.list_builds()
+            for _ in range(3):
+                sim.step(10)
+            key = (short, skip)
+            grid_builds[key], list_builds[key] = calls[0], st.grid.list_builds() - b0
+            runs[key] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
+            if short:
+                assert st.grid.largest_count() > st.grid.capacity  # rows did overflow
+    assert grid_builds[(False, False)] == 30 and grid_builds[(True, False)] == 30
+    assert grid_builds[(False, True)] == list_builds[(False, True)] < 30, (grid_builds, list_builds)
+    assert grid_builds[(True, True)] == 30
+    for short in (False, True):
+        for k, ref in runs[(short, False)].items():
+            np.testing.assert_array_equal(runs[(short, True)][k], ref, err_msg=f"{k} (short list: {short})")
+    assert np.abs(runs[(False, True)]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
