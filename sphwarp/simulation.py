@@ -318,11 +318,23 @@ class Simulation:
         key = (id(a), id(b))
         graphs = self.__dict__.setdefault("_graphs", {})
         if key not in graphs:
-            with wp.ScopedCapture(device=self.device) as capture:
-                self.stepper.step(a, b, self.clock)
-                self.stepper.step(b, a, self.clock)
-            graphs[key] = capture.graph
+            try:
+                graphs[key] = self._capture_step_pair(a, b)
+            except RuntimeError as err:
+                if not self.stepper.skip_grid:
+                    raise
+                # a driver without conditional graph nodes for the grid build: build it always
+                warnings.warn(f"CUDA graph with a conditional grid build failed ({err}); the hash grid is "
+                              "built at every evaluation instead", RuntimeWarning, stacklevel=2)
+                self.stepper.skip_grid = False
+                graphs[key] = self._capture_step_pair(a, b)
         return graphs[key]
+
+    def _capture_step_pair(self, a, b):
+        with wp.ScopedCapture(device=self.device) as capture:
+            self.stepper.step(a, b, self.clock)
+            self.stepper.step(b, a, self.clock)
+        return capture.graph
 
     def invalidate_cuda_graphs(self) -> None:
         """Forget captured graphs (after replacing any array of the state, model or stepper)."""

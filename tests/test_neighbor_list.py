@@ -338,3 +338,24 @@ def test_hash_grid_built_only_when_the_list_needs_it():
         for k, ref in runs[(short, False)].items():
             np.testing.assert_array_equal(runs[(short, True)][k], ref, err_msg=f"{k} (short list: {short})")
     assert np.abs(runs[(False, True)]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
+def test_hash_grid_skip_inside_cuda_graphs():
+    """The grid build under wp.capture_if, captured in the step-pair CUDA graph (a conditional
+    node): the colliding blocks without their wall, skin 0.2, 40 steps in graphs, give the same
+    bits with the skip as building the grid at every evaluation, and the capture kept the skip."""
+    import tomllib
+
+    data = tomllib.loads(COLLIDE)
+    data.pop("boundaries")
+    data["sph"]["neighbor_skin"] = 0.2
+    runs = {}
+    for skip in (True, False):
+        sim = Simulation.from_dict(data, device="cuda:0")
+        sim.stepper.skip_grid = skip
+        sim.step(40)
+        assert sim.stepper.skip_grid == skip  # no fallback to building always
+        runs[skip] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
+    for k, ref in runs[False].items():
+        np.testing.assert_array_equal(runs[True][k], ref, err_msg=k)
