@@ -19,17 +19,21 @@ Mirror images across boundary planes are not in the list: the loops query them s
 only for particles within 2 h_max of a plane.
 
 With a skin s > 0 (a Verlet list; Verlet 1967, Phys. Rev. 159, 98) the list holds the pairs with
-r_ij < 2 h_ij + s and is kept over several steps: ``list_stale`` flags a rebuild as soon as a
-particle has moved by d_i since the build with 2 d_i + 2 max(h_i - h_i,build, 0) > s. Until then
-every pair with r_ij < 2 h_ij now is still listed (r_build <= r_now + d_i + d_j and
-d_i + d_j + 2 dh_ij <= s), and the loops skip the listed pairs outside the support. The thread of
+r_ij < 2 h_ij + s and is kept over several steps, as long as every pair with r_ij < 2 h_ij now is
+still listed: r_build <= r_now + |d_i - d_j| with d_i the displacement since the build, so the
+list is valid while |d_i - d_j| + 2 max(dh, 0) <= s for every pair. Two bounds of |d_i - d_j|
+are checked (``list_stale`` reduces, ``stale_decision`` decides), and the list is rebuilt only
+when both fail: |d_i| + |d_j| (per particle: 2 |d_i| + 2 max(dh_i, 0) <= s for all i) and the
+diagonal of the bounding box of all d_i (|d_max - d_min| + 2 max(dh, 0) <= s), which is zero for
+a body in uniform motion: a bullet flying at 300 m/s keeps its list twice as long (only the
+spread between bullet and target counts, not the bullet's own displacement). The loops skip the
+listed pairs outside the support. The thread of
 row ``tid`` works on particle ``owner[tid]`` (the grid's point of that thread at the build), in the
 builder and in the loops, so a row stays with its particle while the grid is rebuilt for the grid
 scans (overflowing particles, mirror images); where no loop scans it, the stepper skips the grid
-build while the list lives (``grid_needed``, sphwarp/stepper.py). ``rebuild[0]`` switches the builder
-on: the host sets it at the start of every chunk of steps (so interrupted and resumed runs rebuild
-on the same steps), ``list_stale`` when the skin is used up, and the stepper clears it after the
-build. No host synchronisation either way.
+build while the list lives (``stale_decision``'s ``need``, sphwarp/stepper.py). ``rebuild[0]``
+switches the builder on: the host sets it at the start of a run, after a reorder or a growth,
+``stale_decision`` when the skin is used up, and the stepper clears it after the build. No host synchronisation either way.
 """
 
 import functools
@@ -39,6 +43,18 @@ import warp as wp
 
 from . import sph_kernel
 from .types import module_name, real_types
+
+
+#: Slots of the ``motion`` reduction (``list_stale``): displacement box min (3) and max (3), the
+#: largest h growth term, the per-particle bound's flag.
+MOTION = 8
+#: The empty box's bounds (representable in float32).
+BIG = 1.0e30
+
+
+def motion_reset() -> list[float]:
+    """The ``motion`` array's value before a ``list_stale`` (and after a ``stale_decision``)."""
+    return [BIG] * 3 + [-BIG] * 3 + [0.0, 0.0]
 
 
 @functools.cache
@@ -106,24 +122,47 @@ def build(precision: str) -> SimpleNamespace:
     def list_stale(x: wp.array(dtype=vec3), h: wp.array(dtype=Real), x_ref: wp.array(dtype=vec3),
                    h_ref: wp.array(dtype=Real), skin: Real,
                    # outputs
-                   rebuild: wp.array(dtype=wp.int32)):
-        """rebuild[0] = 1 if particle i has used up the skin: 2 |x_i - x_ref,i| + 2 max(h_i - h_ref,i, 0) > skin."""
+                   motion: wp.array(dtype=Real)):
+        """Reduces what ``stale_decision`` needs (``MOTION`` slots): the bounding box of the
+        displacements d_i = x_i - x_ref,i, the largest SUPPORT max(h_i - h_ref,i, 0), and whether a
+        particle has 2 |d_i| + SUPPORT max(h_i - h_ref,i, 0) > skin (atomic min / max: the result
+        does not depend on the order)."""
         i = wp.tid()
-        used = Real(2.0) * wp.length(x[i] - x_ref[i]) + Real(SUPPORT) * wp.max(h[i] - h_ref[i], Real(0.0))
-        if used > skin:
-            rebuild[0] = 1  # every writer stores the same value
+        d = x[i] - x_ref[i]
+        grow = Real(SUPPORT) * wp.max(h[i] - h_ref[i], Real(0.0))
+        for k in range(3):
+            wp.atomic_min(motion, k, d[k])
+            wp.atomic_max(motion, 3 + k, d[k])
+        if grow > Real(0.0):
+            wp.atomic_max(motion, 6, grow)
+        if Real(2.0) * wp.length(d) + grow > skin:
+            motion[7] = Real(1.0)  # every writer stores the same value
 
     @wp.kernel(module=M)
-    def grid_needed(rebuild: wp.array(dtype=wp.int32), count_max: wp.array(dtype=wp.int32), capacity: int,
-                    # outputs
-                    need: wp.array(dtype=wp.int32)):
-        """need[0] = 1 if this evaluation reads the hash grid with a live list: the list is rebuilt
-        (``rebuild``) or a row overflowed it since the last forced build (``count_max`` > capacity:
-        the loops scan the grid for that row)."""
+    def stale_decision(skin: Real, count_max: wp.array(dtype=wp.int32), capacity: int,
+                       # in-out
+                       motion: wp.array(dtype=Real), rebuild: wp.array(dtype=wp.int32),
+                       # outputs
+                       need: wp.array(dtype=wp.int32)):
+        """One thread, after ``list_stale``: rebuild[0] = 1 if neither bound keeps the list valid,
+        per particle (no particle has 2 |d_i| + growth > skin) or through the displacements' box
+        (|d_max - d_min| + the largest growth <= skin, since |d_i - d_j| is at most the box's
+        diagonal: a body in uniform motion keeps its list); need[0] = 1 if this evaluation reads
+        the hash grid (the list is rebuilt, or a row overflowed it since the last forced build:
+        ``count_max`` > capacity, the loops scan the grid for that row). Resets ``motion``."""
+        lo = vec3(motion[0], motion[1], motion[2])
+        hi = vec3(motion[3], motion[4], motion[5])
+        if motion[7] > Real(0.0) and wp.length(hi - lo) + motion[6] > skin:
+            rebuild[0] = 1
         flag = 0
         if rebuild[0] != 0 or count_max[0] > capacity:
             flag = 1
         need[0] = flag
+        for k in range(3):
+            motion[k] = Real(BIG)
+            motion[3 + k] = Real(-BIG)
+        motion[6] = Real(0.0)
+        motion[7] = Real(0.0)
 
-    return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale, listed=listed,
-                           list_particle=list_particle, grid_needed=grid_needed)
+    return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale,
+                           stale_decision=stale_decision, listed=listed, list_particle=list_particle)

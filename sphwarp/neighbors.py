@@ -76,7 +76,8 @@ class NeighborGrid:
         self.h_ref = wp.zeros(n, dtype=real, device=device)
         self.h_max_ref = wp.zeros(1, dtype=real, device=device)
         self.rebuild = wp.ones(1, dtype=wp.int32, device=device)  # the next build_list builds
-        self.need_grid = wp.ones(1, dtype=wp.int32, device=device)  # see grid_needed
+        self.need_grid = wp.ones(1, dtype=wp.int32, device=device)  # does this evaluation read the grid
+        self.motion = wp.array(neighbor_list_kernels.motion_reset(), dtype=real, device=device)  # list_stale
         self.build_count = wp.zeros(1, dtype=wp.int32, device=device)  # list builds so far (diagnostics)
         self.nbr = None
         self._allocate(list_capacity)
@@ -104,18 +105,15 @@ class NeighborGrid:
         return self.capacity > 0 and self.skin > 0.0
 
     def mark_stale(self, positions: wp.array, h: wp.array) -> None:
-        """Set the rebuild flag if a particle has used up the skin (a Verlet list only)."""
+        """A Verlet list only: set the rebuild flag if the particles' motion since the build has
+        used up the skin (kernels/neighbor_list.py), and :attr:`need_grid` (1 if this evaluation's
+        loops read the hash grid: the list is rebuilt, or a row overflows it; for ``wp.capture_if``)."""
         if self.verlet:
-            wp.launch(self.kernels.list_stale, dim=self.n,
-                      inputs=[positions, h, self.x_ref, self.h_ref, self._real(self.skin)],
-                      outputs=[self.rebuild], device=self.device)
-
-    def grid_needed(self) -> wp.array:
-        """After :meth:`mark_stale`: a device flag, 1 if this evaluation's loops read the hash grid
-        (the list is rebuilt, or a row overflows it), for ``wp.capture_if``."""
-        wp.launch(self.kernels.grid_needed, dim=1, inputs=[self.rebuild, self.count_max, self.capacity],
-                  outputs=[self.need_grid], device=self.device)
-        return self.need_grid
+            K, skin = self.kernels, self._real(self.skin)
+            wp.launch(K.list_stale, dim=self.n, inputs=[positions, h, self.x_ref, self.h_ref, skin],
+                      outputs=[self.motion], device=self.device)
+            wp.launch(K.stale_decision, dim=1, inputs=[skin, self.count_max, self.capacity],
+                      outputs=[self.motion, self.rebuild, self.need_grid], device=self.device)
 
     def build_list(self, positions: wp.array, h: wp.array, h_max: wp.array, checked: bool = False) -> None:
         """The neighbour list for the grid last built from ``positions`` (no host synchronisation).

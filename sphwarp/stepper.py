@@ -198,7 +198,7 @@ class Stepper:
         this evaluation needs it (a conditional node in a CUDA graph), then the list (built only
         if stale)."""
         self.grid.mark_stale(x, h)
-        wp.capture_if(self.grid.grid_needed(), on_true=self.grid.build, positions=x)
+        wp.capture_if(self.grid.need_grid, on_true=self.grid.build, positions=x)
         self.grid.build_list(x, h, self.h_max, checked=True)
 
     def refresh_neighbor_list(self) -> None:

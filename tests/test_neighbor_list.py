@@ -142,8 +142,10 @@ def test_run_with_and_without_list_bit_identical(tmp_path):
 
 @pytest.mark.parametrize("dimension", [1, 2, 3])
 def test_verlet_list_holds_the_pairs_within_the_skin(rng, dimension, precision, device):
-    """With a skin s the list holds exactly the pairs with r < 2 h_ij + s; ``list_stale`` asks for
-    a rebuild once some particle has 2 |x - x_build| + 2 max(h - h_build, 0) > s, and not before."""
+    """With a skin s the list holds exactly the pairs with r < 2 h_ij + s; it is rebuilt once both
+    bounds of the pairs' relative motion exceed s: per particle (some particle has
+    2 |x - x_build| + 2 max(h - h_build, 0) > s) and through the displacements' bounding box
+    (|d_max - d_min| + 2 max(h - h_build, 0) > s), and not before."""
     T = real_types(precision)
     x, h = random_system(rng, dimension)
     x = x.astype(T.np_dtype).astype(np.float64)
@@ -164,21 +166,51 @@ def test_verlet_list_holds_the_pairs_within_the_skin(rng, dimension, precision, 
         assert set(nbr[: counts[tid], tid]) == set(np.flatnonzero(want[i])), i
     assert g.list_builds() == 1
 
-    def moved(dx=0.0, dh=0.0, k=n // 2):
-        xm, hm = x.copy(), h.copy()
+    base = x.copy()  # the positions of the last build
+
+    def moved(dx=0.0, dh=0.0, k=n // 2, shift=None, moves=()):
+        """Rebuilds (0 or 1) when particle k moves by dx along x and grows by dh, everything is
+        shifted by ``shift``, and each (particle, axis, distance) of ``moves`` is applied."""
+        nonlocal base
+        xm, hm = base.copy(), h.copy()
         xm[k, 0] += dx
         hm[k] += dh
+        if shift is not None:
+            xm += shift
+        for p, axis, dist in moves:
+            xm[p, axis] += dist
         before = g.list_builds()
         g.build_list(wp.array(xm.astype(T.np_dtype), dtype=T.vec3, device=device),
                      wp.array(hm.astype(T.np_dtype), dtype=T.Real, device=device), hmax)
-        return g.list_builds() - before
+        built = g.list_builds() - before
+        if built:
+            base = xm
+        return built
 
     assert moved(dx=0.45 * skin) == 0 and moved(dh=0.45 * skin) == 0  # within the skin: kept
-    assert moved(dx=0.55 * skin) == 1  # used up: rebuilt (and x_build is now the moved position)
-    assert moved(dx=0.55 * skin) == 0
-    assert moved(dh=0.55 * skin) == 1
+    # one particle alone: its pairs close by at most its own displacement (the box bound)
+    assert moved(dx=0.95 * skin) == 0
+    assert moved(dx=1.05 * skin) == 1  # used up: rebuilt (and x_build is now the moved position)
+    assert moved() == 0
+    assert moved(dh=0.55 * skin) == 1  # h growth: 2 dh > s
+    # every particle moved alike by far more than the skin (a body in uniform motion): kept
+    shift = np.zeros(3)
+    shift[:dimension] = 5.0 * skin
+    assert moved(shift=shift) == 0
+    # two particles towards each other by 0.45 s each: both bounds hold; by 0.55 s: both fail
+    a, b = n // 3, 2 * n // 3
+    assert moved(moves=[(a, 0, 0.45 * skin), (b, 0, -0.45 * skin)]) == 0
+    assert moved(moves=[(a, 0, 0.55 * skin), (b, 0, -0.55 * skin)]) == 1
+    if dimension >= 2:  # moves along two axes: the box bound fails (diagonal 1.01 s), the per-particle one holds
+        c = n // 4
+        assert moved(moves=[(a, 0, 0.45 * skin), (b, 0, -0.45 * skin), (c, 1, 0.45 * skin)]) == 0
     g.force_rebuild()
-    assert moved(dh=0.55 * skin) == 1  # the host asked for it
+    assert moved() == 1  # the host asked for it
+    owner, counts, nbr = g.owner.numpy(), g.counts(), g.nbr.numpy()
+    r = np.linalg.norm(base[:, None, :] - base[None, :, :], axis=2)
+    want = (r < h[:, None] + h[None, :] + skin) & (r > 0.0)
+    for tid, i in enumerate(owner):  # the rebuilt list: the pairs of the positions it was built from
+        assert set(nbr[: counts[tid], tid]) == set(np.flatnonzero(want[i])), i
 
 
 def test_run_with_verlet_list_matches_the_rebuilt_list():
