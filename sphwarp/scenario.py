@@ -156,8 +156,9 @@ class SPHConfig(_Model):
     beta: float = F(2.0, "-", "Monaghan artificial viscosity, quadratic term", ge=0)
     grid_cells: int = F(128, "cells", "hash grid resolution per axis", ge=8)
     neighbor_skin: float = F(0.1, "-", "Verlet skin of the neighbour list as a fraction of 2 h: the list holds pairs "
-                             "within 2 h (1 + skin) and is rebuilt only when a particle has moved by half the "
-                             "skin (0: rebuilt every step)", ge=0, le=1)
+                             "within 2 h (1 + skin) and is rebuilt only when the particles' relative motion may have "
+                             "used up the skin: some particle moved by half of it and the spread of the "
+                             "displacements exceeds it (0: rebuilt every step)", ge=0, le=1)
     reorder_interval: int = F(100, "steps", "steps between reorderings of the particles in memory by grid cell, "
                               "for cache locality once particles mix (0: never; outputs keep the scenario's order)",
                               ge=0)
