@@ -104,10 +104,16 @@ def build(precision: str) -> SimpleNamespace:
         hi = h[i]
         capacity = nbr.shape[0]
         c = int(0)
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0] + skin):
-            if j != i:
+        radius = Real(SUPPORT) * h_max[0] + skin
+        # The query yields every point of the 3^d cells, most of them out of reach: a test on the
+        # squared distance against a radius a little larger than any pair's (so that rounding
+        # cannot drop a pair) skips their h load and square root.
+        reach2 = (radius * Real(1.001)) * (radius * Real(1.001))
+        for j in wp.hash_grid_query(grid, xi, radius):
+            d = xi - x[j]
+            if wp.dot(d, d) < reach2 and j != i:
                 hij = Real(0.5) * (hi + h[j])  # the same expressions as the pair loops' tests
-                r = wp.length(xi - x[j])
+                r = wp.length(d)
                 if r < Real(SUPPORT) * hij + skin and r > Real(0.0):
                     if c < capacity:
                         nbr[c, tid] = j
