@@ -74,3 +74,21 @@ def test_begin_step_traffic_is_counted_exactly():
     assert rows["momentum_energy_list"]["unroll"] >= 1
     assert 50 <= rows["momentum_energy_list"]["flops_per_iteration"] <= 400
     assert 0.1 < m["floor_ms_at_1e6"] < 10.0
+
+
+def test_bench_neighbours_times_what_it_names(tmp_path):
+    """benchmarks/bench_neighbours.py on a small bullet: one row per cell fraction, every timing
+    positive, and the forced list build costs more than the skin check of a live list (it scans
+    the grid; the check reads two arrays)."""
+    import json
+
+    import bench_neighbours
+
+    out = tmp_path / "n.json"
+    assert bench_neighbours.main(["--device", "cpu", "--size", "3e3", "--repeats", "2", "--cell-fractions", "1,0.5",
+                                  "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())
+    assert [r["cell_fraction"] for r in rows] == [1.0, 0.5]
+    for r in rows:
+        assert r["grid_ms"] > 0 and r["skin_check_ms"] > 0
+        assert r["list_build_ms"] > r["skin_check_ms"]

@@ -1,0 +1,78 @@
+"""Time the neighbour search of the benchmark scenario: the hash-grid build, a forced list build
+and the skin check of a live list (``NeighborGrid``), each the median of ``--repeats`` calls with
+the device synchronised around it, after one untimed step (compilation, a valid list).
+
+    python benchmarks/bench_neighbours.py --device cpu --size 1e4
+    python benchmarks/bench_neighbours.py --device cuda:0 --size 1e6 --cell-fractions 1,0.5
+
+Prints one line per cell fraction (the grid's cell size in units of 2 h_max + skin) and writes
+JSON with ``--out``.
+"""
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import warp as wp
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+
+def timed(device, fn, repeats: int) -> float:
+    """Median ms of ``repeats`` calls of ``fn``."""
+    out = []
+    for _ in range(repeats):
+        wp.synchronize_device(device)
+        t0 = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        out.append(1e3 * (time.perf_counter() - t0))
+    return statistics.median(out)
+
+
+def main(argv=None) -> int:
+    from bench_devices import build
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--device", default="cuda:0" if wp.get_cuda_device_count() else "cpu")
+    p.add_argument("--size", type=float, default=1e4)
+    p.add_argument("--precision", default="float32", choices=["float32", "float64"])
+    p.add_argument("--cell-fractions", default="1")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--out")
+    args = p.parse_args(argv)
+    wp.init()
+    rows = []
+    for frac in [float(f) for f in args.cell_fractions.split(",")]:
+        sim = build(args.device, args.precision, args.size, skin=0.1)
+        st, s = sim.stepper, sim.state
+        g = st.grid
+        g.cell_size *= frac
+        sim.step(1)
+        x, h = s.position, s.smoothing_length
+
+        def forced_build():
+            g.force_rebuild()
+            g.build_list(x, h, st.h_max)
+
+        row = {"device": str(wp.get_device(args.device)), "precision": args.precision, "particles": sim.n_particles,
+               "cell_fraction": frac,
+               "grid_ms": timed(args.device, lambda: g.build(x), args.repeats),
+               "list_build_ms": None, "skin_check_ms": None}
+        g.build(x)
+        row["list_build_ms"] = timed(args.device, forced_build, args.repeats)
+        row["skin_check_ms"] = timed(args.device, lambda: g.build_list(x, h, st.h_max), args.repeats)
+        rows.append(row)
+        print(f"{row['device']} {args.precision} {row['particles']:,} particles, cell {frac:g}: grid "
+              f"{row['grid_ms']:.3f} ms, list build {row['list_build_ms']:.3f} ms, skin check "
+              f"{row['skin_check_ms']:.3f} ms", flush=True)
+    if args.out:
+        Path(args.out).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
