@@ -50,15 +50,20 @@ STAGES = {
 }
 
 
-def build(device: str, precision: str, n_target: float, skin: float = 0.0):
+def build(device: str, precision: str, n_target: float, skin: float = 0.0, cell_fraction: float = 1.0,
+          reorder: bool = True):
     from sphwarp.scenario import load_scenario
     from sphwarp.simulation import Simulation
 
     dx = 1e-3 * (N_AT_1MM / n_target) ** (1.0 / 3.0)
     sc = load_scenario(SCENARIO, [f"bodies.0.dx={dx!r}", f"bodies.1.dx={dx!r}", f'simulation.precision="{precision}"',
                                   "sph.grid_cells=256" if n_target > 3e6 else "sph.grid_cells=128",
-                                  f"sph.neighbor_skin={skin!r}"])
-    return Simulation(sc, device=device)
+                                  f"sph.neighbor_skin={skin!r}"]
+                     + ([f"sph.cell_fraction={cell_fraction!r}"] if cell_fraction != 1.0 else []))
+    sim = Simulation(sc, device=device)
+    if reorder:  # the cell order a run has from its start (the lattice order is not it)
+        sim._reorder(sim.step_count)  # (older commits, timed with this script, lack Simulation.reorder)
+    return sim
 
 
 def neighbours_per_particle(sim) -> float:
@@ -133,10 +138,9 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
             wp.reset_mempool_used_mem_high(d)
         except Exception:
             pass
-    sim = build(device, precision, n_target, skin if search == "list" else 0.0)
+    sim = build(device, precision, n_target, skin if search == "list" else 0.0, cell_fraction)
     n = sim.n_particles
     grid = sim.stepper.grid
-    grid.cell_size *= cell_fraction
     if search == "grid":
         grid._allocate(0)
     sim.stepper.initialize(sim.state, sim.clock)

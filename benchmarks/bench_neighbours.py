@@ -47,10 +47,9 @@ def main(argv=None) -> int:
     wp.init()
     rows = []
     for frac in [float(f) for f in args.cell_fractions.split(",")]:
-        sim = build(args.device, args.precision, args.size, skin=0.1)
+        sim = build(args.device, args.precision, args.size, skin=0.1, cell_fraction=frac)
         st, s = sim.stepper, sim.state
         g = st.grid
-        g.cell_size *= frac
         sim.step(1)
         x, h = s.position, s.smoothing_length
 

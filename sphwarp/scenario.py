@@ -155,6 +155,10 @@ class SPHConfig(_Model):
     alpha: float = F(1.0, "-", "Monaghan artificial viscosity, linear term", ge=0)
     beta: float = F(2.0, "-", "Monaghan artificial viscosity, quadratic term", ge=0)
     grid_cells: int = F(128, "cells", "hash grid resolution per axis", ge=8)
+    cell_fraction: float = F(1.0, "-", "hash grid cell size as a fraction of the search radius 2 h_max (1 + skin): "
+                             "smaller cells order the particles in memory, and the neighbour lists' entries, more "
+                             "finely (fewer cache lines per gather on a GPU: benchmarks/gather_model.py) for more "
+                             "cells per grid query", ge=0.25, le=1)
     neighbor_skin: float = F(0.1, "-", "Verlet skin of the neighbour list as a fraction of 2 h: the list holds pairs "
                              "within 2 h (1 + skin) and is rebuilt only when the particles' relative motion may have "
                              "used up the skin: some particle moved by half of it and the spread of the "

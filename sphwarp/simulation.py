@@ -123,7 +123,7 @@ class Simulation:
             artificial_stress=sph.artificial_stress if solid else 0.0,
             artificial_stress_exponent=sph.artificial_stress_exponent,
             damage=bool(self.flaws.thresholds.size > 0), reorder_interval=sph.reorder_interval,
-            neighbor_skin=sph.neighbor_skin,
+            neighbor_skin=sph.neighbor_skin, cell_fraction=sph.cell_fraction,
             dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
         self.clock = Clock(self.precision, self.device)
@@ -349,7 +349,7 @@ class Simulation:
         while True:
             c = self.clock.read()
             self._watchdog(c)
-            if every and c["step"] > 0 and c["step"] % every == 0:
+            if every and c["step"] % every == 0:  # step 0 too: the lattice order is not the cells' order
                 self._reorder(c["step"])
             if c["time"] >= t_stop or (max_steps is not None and c["step"] >= max_steps):
                 return
@@ -364,6 +364,11 @@ class Simulation:
                 self.invalidate_cuda_graphs()
             if on_chunk is not None:
                 on_chunk(self.clock.read())
+
+    def reorder(self) -> None:
+        """Permute the particles into the hash grid's cell order now (runs do it at their start
+        and every ``sph.reorder_interval`` steps; outputs keep the scenario's particle order)."""
+        self._reorder(self.step_count)
 
     def _reorder(self, step: int) -> None:
         """Reorder the particles by cell at ``step`` unless that was done already (kernels/reorder.py).

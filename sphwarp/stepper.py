@@ -58,6 +58,7 @@ class StepperConfig:
     damage: bool = False  # Grady-Kipp damage (some particle has flaws)
     neighbor_list: bool = True  # store the neighbours once per evaluation (kernels/neighbor_list.py)
     neighbor_skin: float = 0.0  # Verlet skin of the list, as a fraction of 2 h_max (0: rebuilt every step)
+    cell_fraction: float = 1.0  # the hash grid's cell size over the search radius 2 h_max + skin
     reorder_interval: int = 0  # steps between reorderings of the particles by cell (0: never)
 
 
@@ -149,7 +150,8 @@ class Stepper:
         if config.neighbor_list:
             capacity = NeighborGrid.initial_capacity(config.dimension, config.h_factor * (1.0 + config.neighbor_skin))
             skin = config.neighbor_skin * 2.0 * h_max
-        self.grid = NeighborGrid(config.dimension, 2.0 * h_max + skin, config.grid_cells, n, precision, self.device,
+        self.grid = NeighborGrid(config.dimension, config.cell_fraction * (2.0 * h_max + skin), config.grid_cells, n,
+                                 precision, self.device,
                                  list_capacity=capacity, skin=skin)
         self.h_max = wp.array([h_max], dtype=T.Real, device=self.device)
         # Scratch: the predicted fields the rates are evaluated at, and the pair loops' per-particle inputs.

@@ -92,3 +92,38 @@ def test_bench_neighbours_times_what_it_names(tmp_path):
     for r in rows:
         assert r["grid_ms"] > 0 and r["skin_check_ms"] > 0
         assert r["list_build_ms"] > r["skin_check_ms"]
+
+
+def test_gather_passes_count_distinct_lines():
+    """benchmarks/gather_model.py on hand-made lists of 64 particles (two warps, float32): a warp
+    whose 32 threads read 32 consecutive particles touches 32 lines per load with 128-byte rows and
+    4 per load with planes (8 vectors of 16 bytes to a line), so a momentum neighbour (8 loads)
+    costs 8 and 1 passes per thread; all threads reading one particle cost one line per load; a
+    neighbour out of reach is read only up to the support test (one load); rows beyond the list's
+    capacity are the grid scan's and cost nothing here."""
+    import numpy as np
+
+    import gather_model
+
+    n = 64
+    x = np.zeros((n, 3))
+    x[:, 0] = np.arange(n) * 1e-3
+    h = np.full(n, 1.0)  # every pair within reach
+    owner = np.arange(n)
+    count = np.ones(n, dtype=np.int32)
+    consecutive = ((np.arange(n) + 1) % n)[None, :].astype(np.int32)  # thread t reads particle t + 1
+    p = gather_model.count_passes(consecutive, count, owner, x, h, 2.0, 4)
+    # t + 1 over a warp: 32 consecutive particles, but the last warp wraps to particle 0
+    assert p["momentum"]["rows"] == 8.0
+    assert p["momentum"]["planes"] == (8 * 5 + 8 * 5) / n  # particles 1-32 (and 33-63, 0) span 5 lines
+    same = np.full((1, n), 5, dtype=np.int32)
+    p = gather_model.count_passes(same, count, owner, x, h, 2.0, 4)
+    assert p["momentum"]["rows"] == p["momentum"]["planes"] == 8 * 2 / n  # one line per load and warp
+    assert p["velocity gradient"]["planes"] == 2 * 2 / n
+    assert p["index"] == 2 / n  # 32 int32 of one entry: one line per warp
+    far = np.full(n, 1e-6)  # nobody within reach: the first load only
+    p = gather_model.count_passes(same, count, owner, x, far, 2.0, 4)
+    assert p["momentum"]["planes"] == 1 * 2 / n and p["momentum"]["scalar"] == 4 * 2 / n  # x (3) and h
+    over = np.full(n, 5, dtype=np.int32)  # more neighbours than the list's 1 row: no list loop
+    p = gather_model.count_passes(same, over, owner, x, h, 2.0, 4)
+    assert p["momentum"]["planes"] == 0.0
