@@ -18,7 +18,8 @@ neighbour is within 2 h_ij), for:
   velocity-gradient neighbour);
 - ``rows``: the fields packed into 16-byte vectors, one row of 8 (momentum) or 2 (gradient)
   vectors per particle (66631d5);
-- ``planes``: the same vectors stored plane by plane, vector k of particle j at k n + j (HEAD).
+- ``planes``: the same vectors stored plane by plane, vector k of particle j at k n + j (60beee2;
+  since then 7 planes, not 8: R's upper triangle).
 
 Orders: ``run`` is the lattice order the scenario makes (the benchmark's order up to 9c0d2a7;
 the list's rows follow the grid's cells), ``cell`` is after a reorder by cell
@@ -38,6 +39,8 @@ import numpy as np
 import warp as wp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from sphwarp.kernels.momentum_energy import PACKED_ROW  # noqa: E402
 
 LINE = 128
 WARP = 32
@@ -70,9 +73,10 @@ def layouts(real: int, n: int) -> dict:
     gradient_scalar = ([(True, field(0, vec3, a * real)) for a in range(3)] + [(True, field(1, real, 0))]
                        + [(False, field(2, vec3, a * real)) for a in range(3)]
                        + [(False, field(3 + a, real, 0)) for a in range(2)])  # m, rho
+    planes = PACKED_ROW[True]  # the current packing (R's upper triangle); the rows held all 9 of R
     out = {"momentum": {"scalar": momentum_scalar,
                         "rows": [(k == 0, vec(0, 8, k, hh)) for k in range(8) for hh in halves],
-                        "planes": [(k == 0, plane(0, k, hh)) for k in range(8) for hh in halves]},
+                        "planes": [(k == 0, plane(0, k, hh)) for k in range(planes) for hh in halves]},
            "velocity gradient": {"scalar": gradient_scalar,
                                  "rows": [(k == 0, vec(0, 2, k, hh)) for k in range(2) for hh in halves],
                                  "planes": [(k == 0, plane(0, k, hh)) for k in range(2) for hh in halves]}}

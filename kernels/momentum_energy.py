@@ -164,10 +164,10 @@ def build(precision: str) -> SimpleNamespace:
 
 #: 4-vectors per particle of the packed neighbour data (``pack_neighbours``), with and without
 #: the artificial-stress tensor: (x, h), (v, m), (rho, c, spacing, offset), then sigma/rho^2 B
-#: (9 values) and R (9, with artificial stress) row by row, padded with zeros. They are stored
+#: (9 values, row by row) and R (symmetric: its upper triangle, 6 values), padded with zeros. They are stored
 #: plane by plane (vector k of particle j at ``k n + j``), not particle by particle: see
 #: ``pair_kernels``.
-PACKED_ROW = {True: 8, False: 6}
+PACKED_ROW = {True: 7, False: 6}
 
 
 @functools.cache
@@ -187,10 +187,12 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     vectors, vector k of particle j at ``k n + j``. On a GPU a warp's gather instruction costs the
     L1 one pass (wavefront) per distinct 128-byte line its 32 threads touch. At one list entry the
     32 threads of a warp (cell-ordered particles, their lists built in the same cell order) read
-    neighbours that lie within a few dozen consecutive particles: with one 128-byte row per
-    particle each load touches one line per distinct neighbour, eight loads per neighbour the same
-    lines eight times over; with planes of 16-byte vectors eight neighbours share a line, so the
-    same eight loads make up to eight times fewer passes for the same instructions and bytes.
+    neighbours that lie within a few dozen consecutive particles: with one row of vectors per
+    particle each load touches one line per distinct neighbour, the row's loads the same lines
+    over and over; with planes of 16-byte vectors eight neighbours share a line, so the same loads
+    make up to eight times fewer passes for the same instructions and bytes
+    (benchmarks/gather_model.py counts them from the real list). R is symmetric, so its upper
+    triangle is packed: 7 vectors per neighbour with artificial stress, 6 without.
 
     ``art``, ``hourglass`` and ``images`` say which optional terms the kernels contain at all
     (``wp.static``: the code of an absent term is not compiled); with a term present, its runtime
@@ -317,8 +319,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         rt = mat33()
         if wp.static(ART):
             q6 = load4(packed, 6 * n + j)
-            q7 = load4(packed, 7 * n + j)
-            rt = mat33(q5[1], q5[2], q5[3], q6[0], q6[1], q6[2], q6[3], q7[0], q7[1])
+            rt = mat33(q5[1], q5[2], q5[3], q5[2], q6[0], q6[1], q5[3], q6[1], q6[2])
         return t, rt
 
     @wp.func(module=M)
@@ -406,9 +407,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
             rt = mat33()
             if use_art_stress != 0:
                 rt = art_stress[i]
-            packed[5 * n + i] = vec4(t[2, 2], rt[0, 0], rt[0, 1], rt[0, 2])
-            packed[6 * n + i] = vec4(rt[1, 0], rt[1, 1], rt[1, 2], rt[2, 0])
-            packed[7 * n + i] = vec4(rt[2, 1], rt[2, 2], Real(0.0), Real(0.0))
+            packed[5 * n + i] = vec4(t[2, 2], rt[0, 0], rt[0, 1], rt[0, 2])  # R is symmetric (artificial_stress_of)
+            packed[6 * n + i] = vec4(rt[1, 1], rt[1, 2], rt[2, 2], Real(0.0))
         else:
             packed[5 * n + i] = vec4(t[2, 2], Real(0.0), Real(0.0), Real(0.0))
 

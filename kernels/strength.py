@@ -92,7 +92,8 @@ def build(precision: str) -> SimpleNamespace:
     @wp.func(module=M)
     def artificial_stress_of(sig: mat33, rho: Real, epsilon: Real, shear_modulus: Real) -> mat33:
         """R = Q diag(-epsilon max(sigma'_a, 0)/rho^2) Q^T  (m^5/(kg s^2)) of the total stress
-        ``sig``; zero for fluids (no shear modulus)."""
+        ``sig``; zero for fluids (no shear modulus). Symmetric to the last bit (the mean of the
+        product and its transpose), so six values hold it (kernels/momentum_energy.py packs it so)."""
         if shear_modulus <= Real(0.0):
             return mat33()
         # Gershgorin: every eigenvalue is <= max_a (sig_aa + sum_b!=a |sig_ab|); when that bound
@@ -105,7 +106,8 @@ def build(precision: str) -> SimpleNamespace:
         Q, d = wp.eig3(sig)  # stress = Q diag(d) Q^T, eigenvectors in the columns of Q
         s = -epsilon / (rho * rho)
         r = vec3(s * wp.max(d[0], Real(0.0)), s * wp.max(d[1], Real(0.0)), s * wp.max(d[2], Real(0.0)))
-        return Q @ wp.diag(r) @ wp.transpose(Q)
+        m = Q @ wp.diag(r) @ wp.transpose(Q)
+        return Real(0.5) * (m + wp.transpose(m))
 
     @wp.kernel(module=M)
     def artificial_stress(stress: wp.array(dtype=mat33), rho: wp.array(dtype=Real), epsilon: Real,

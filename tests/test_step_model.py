@@ -97,8 +97,8 @@ def test_bench_neighbours_times_what_it_names(tmp_path):
 def test_gather_passes_count_distinct_lines():
     """benchmarks/gather_model.py on hand-made lists of 64 particles (two warps, float32): a warp
     whose 32 threads read 32 consecutive particles touches 32 lines per load with 128-byte rows and
-    4 per load with planes (8 vectors of 16 bytes to a line), so a momentum neighbour (8 loads)
-    costs 8 and 1 passes per thread; all threads reading one particle cost one line per load; a
+    4 per load with planes (8 vectors of 16 bytes to a line), so a momentum neighbour (8 loads
+    of a row, 7 planes) costs 8 and 7/8 passes per thread; all threads reading one particle cost one line per load; a
     neighbour out of reach is read only up to the support test (one load); rows beyond the list's
     capacity are the grid scan's and cost nothing here."""
     import numpy as np
@@ -115,10 +115,10 @@ def test_gather_passes_count_distinct_lines():
     p = gather_model.count_passes(consecutive, count, owner, x, h, 2.0, 4)
     # t + 1 over a warp: 32 consecutive particles, but the last warp wraps to particle 0
     assert p["momentum"]["rows"] == 8.0
-    assert p["momentum"]["planes"] == (8 * 5 + 8 * 5) / n  # particles 1-32 (and 33-63, 0) span 5 lines
+    assert p["momentum"]["planes"] == (7 * 5 + 7 * 5) / n  # particles 1-32 (and 33-63, 0) span 5 lines
     same = np.full((1, n), 5, dtype=np.int32)
     p = gather_model.count_passes(same, count, owner, x, h, 2.0, 4)
-    assert p["momentum"]["rows"] == p["momentum"]["planes"] == 8 * 2 / n  # one line per load and warp
+    assert p["momentum"]["rows"] == 8 * 2 / n and p["momentum"]["planes"] == 7 * 2 / n  # one line per load, warp
     assert p["velocity gradient"]["planes"] == 2 * 2 / n
     assert p["index"] == 2 / n  # 32 int32 of one entry: one line per warp
     far = np.full(n, 1e-6)  # nobody within reach: the first load only
