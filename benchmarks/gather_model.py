@@ -109,7 +109,6 @@ def count_passes(nbr: np.ndarray, count: np.ndarray, owner: np.ndarray, x: np.nd
     lay = layouts(real, n)
     passes = {loop: {name: 0 for name in d} for loop, d in lay.items()}
     index_passes = 0
-    lines_idx = 0
     for c0 in range(0, int(listed.max()), chunk):
         cs = np.arange(c0, min(c0 + chunk, int(listed.max())))
         j = nbr[cs][:, t].reshape(len(cs), -1, WARP).transpose(1, 0, 2).astype(np.int64)  # (warps, c, lane)
@@ -120,7 +119,7 @@ def count_passes(nbr: np.ndarray, count: np.ndarray, owner: np.ndarray, x: np.nd
         inside = act & (rij < 0.5 * support * (h[i] + h[j])) & (rij > 0.0)
         # the index loads: 32 consecutive int32 of row c
         idx_line = ((cs[None, :, None] * n + tids.reshape(-1, WARP)[:, None, :]) * 4) // LINE
-        lines_idx += distinct_per_group(np.broadcast_to(idx_line, act.shape).copy(), act).sum()
+        index_passes += distinct_per_group(np.broadcast_to(idx_line, act.shape).copy(), act).sum()
         for loop, d in lay.items():
             for name, loads in d.items():
                 total = 0
@@ -129,7 +128,6 @@ def count_passes(nbr: np.ndarray, count: np.ndarray, owner: np.ndarray, x: np.nd
                     key = line * 16 + aid
                     total += distinct_per_group(key, act if before_test else inside).sum()
                 passes[loop][name] += total
-    index_passes = int(lines_idx)
     out = {loop: {name: v / n for name, v in d.items()} for loop, d in passes.items()}
     out["index"] = index_passes / n
     return out
