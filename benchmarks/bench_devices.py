@@ -13,8 +13,9 @@ integrator needs: one, for the kick-drift-kick scheme). Prints a markdown table,
 default, skin 0.1 of 2h), the list rebuilt every step, and every pair loop scanning the grid;
 the list lives across the timed runs, as across a run's chunks, and is rebuilt when its skin is used up.
 The pair loops' launch settings on CUDA come from the environment (``SPHWARP_PAIR_BLOCK_DIM``,
-``SPHWARP_PAIR_MAX_REGISTERS``, ``SPHWARP_GRADIENT_MAX_REGISTERS``: sphwarp/stepper.py
-``cuda_tuning``); benchmarks/bench_kernels.py prints the fastest as such a line.
+``SPHWARP_PAIR_MAX_REGISTERS``, ``SPHWARP_GRADIENT_MAX_REGISTERS``, ``SPHWARP_LIST_LANES``:
+sphwarp/stepper.py ``cuda_tuning``; recorded in the JSON's meta); benchmarks/bench_kernels.py
+prints the fastest as such a line.
 """
 
 from __future__ import annotations
@@ -239,9 +240,10 @@ def meta_info(argv) -> dict:
     # SPHWARP_COMMIT first: a copied working tree (the device machine) may carry a stale .git
     commit = os.environ.get("SPHWARP_COMMIT") or subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    tuning = {k: v for k, v in os.environ.items() if k.startswith("SPHWARP_")}  # CUDA launch settings etc.
     return {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "commit": commit,
             "warp": wp.__version__, "python": platform.python_version(), "command": " ".join(sys.argv),
-            "scenario": str(SCENARIO.name)}
+            "scenario": str(SCENARIO.name), "environment": tuning}
 
 
 def write(out: str, rows: list[dict], meta: dict) -> None:

@@ -2,15 +2,17 @@
 setting, on the state of the 3D basalt bullet (benchmarks/bench_devices.py's scenario).
 
     python benchmarks/bench_kernels.py --device cuda:0 --size 1e6 --precision float32 \
-        --block-dims 64,128,256 --max-registers 0,96,80,64 --out benchmarks/results/kernels.json
+        --block-dims 64,128,256 --max-registers 0,96,80,64 --lanes 1,2,4,8 --out benchmarks/results/kernels.json
 
 The two list kernels (and the pre-passes that pack what they gather) are most of a step on a GPU (benchmarks/RESULTS.md) and are bound by
 registers: a thread holds its particle's 3x3 tensors while it gathers its neighbours', so few
-warps fit a multiprocessor to hide the gathers' latency. For each block size and register cap
-(0: the compiler's choice; a cap makes ptxas spill to local memory instead), this times the
+warps fit a multiprocessor to hide the gathers' latency. For each block size, register cap
+(0: the compiler's choice; a cap makes ptxas spill to local memory instead) and number of threads
+per list row (``--lanes``, kernels/lanes.py; launched with lanes x n threads), this times the
 kernel over ``--launches`` back-to-back launches (CUDA events; median of ``--repeats``), after a
-launch that compiles it, and checks that its outputs equal the default build's (a cap must not
-change the arithmetic; the relative difference is reported). Registers and spill bytes come
+launch that compiles it, and compares its outputs with the default build's (a cap must not
+change the arithmetic; lanes sum in another order, so they differ by rounding: the largest
+difference relative to the output's largest magnitude is reported). Registers and spill bytes come
 from the cubin (benchmarks/cubin_info.py). Prints a markdown table, writes JSON, and prints the
 fastest setting as the environment variables the stepper reads (sphwarp/stepper.py
 ``cuda_tuning``).
@@ -66,6 +68,7 @@ def main(argv=None) -> int:
     p.add_argument("--block-dims", default="64,128,256")
     p.add_argument("--max-registers", default="0,96,80,64", help="caps of the momentum list kernel (0: none)")
     p.add_argument("--gradient-max-registers", default="0,64,56", help="caps of the velocity-gradient list kernel")
+    p.add_argument("--lanes", default="1", help="threads per list row (powers of two; more than 1 needs CUDA)")
     p.add_argument("--launches", type=int, default=20)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "kernels.json"))
@@ -88,13 +91,14 @@ def main(argv=None) -> int:
     features = dict(art=cfg.artificial_stress > 0.0, hourglass=cfg.hourglass > 0.0,
                     images=sim.model.planes.shape[0] > 0)
     loops = {
-        "momentum-energy": (lambda r: momentum_energy.pair_kernels(args.precision, max_registers=r or None,
-                                                                   **features).momentum_energy_list,
+        "momentum-energy": (lambda r, lanes: momentum_energy.pair_kernels(args.precision, max_registers=r or None,
+                                                                          lanes=lanes, **features).momentum_energy_list,
                             st.momentum_inputs(s.position, s.velocity, s.density, s.smoothing_length, s.sound_speed,
                                                sim.clock, s),
                             [s.acceleration, s.energy_rate], args.max_registers),
-        "velocity gradient": (lambda r: density.gradient_kernels(args.precision, images=features["images"],
-                                                                 max_registers=r or None).velocity_gradient_list,
+        "velocity gradient": (lambda r, lanes: density.gradient_kernels(args.precision, images=features["images"],
+                                                                        max_registers=r or None,
+                                                                        lanes=lanes).velocity_gradient_list,
                               st.gradient_inputs(s.position, s.velocity, s.density, s.smoothing_length, s),
                               [s.velocity_gradient, s.density_rate], args.gradient_max_registers),
     }
@@ -104,46 +108,52 @@ def main(argv=None) -> int:
         # the packed neighbour data the list kernel reads, from the same inputs; timed too
         pack_ms = statistics.median(time_launches(packs[loop], inputs, n, args.device, 256, args.launches,
                                                   args.repeats))
-        rows.append({"loop": loop + " (pack)", "max_registers": 0, "block_dim": 256, "ms": pack_ms, "ms_all": [],
+        rows.append({"loop": loop + " (pack)", "max_registers": 0, "block_dim": 256, "lanes": 1, "ms": pack_ms, "ms_all": [],
                      "registers": None, "frame_bytes": None, "warps_per_sm": None, "max_rel_diff": 0.0,
                      "particles": n})
         reference = None
-        for cap in [int(c) for c in caps.split(",")]:
-            kernel = make(cap)
+        for cap, lanes in [(int(c), int(ln)) for c in caps.split(",") for ln in args.lanes.split(",")]:
+            if lanes > 1 and not dev.is_cuda:
+                print(f"{loop}: lanes {lanes} skipped (CUDA only)", file=sys.stderr)
+                continue
+            kernel = make(cap, lanes)
             try:
                 res = cubin_info.module_resources(kernel.module, arch).get(kernel.key.split("__locals__")[-1], {})
             except Exception as err:  # resource report only
                 print(f"{loop} cap {cap}: no cubin report ({err})", file=sys.stderr)
                 res = {}
             for block_dim in [int(b) for b in args.block_dims.split(",")]:
-                wp.launch(kernel, dim=n, inputs=inputs, device=args.device, block_dim=block_dim)  # compile
+                wp.launch(kernel, dim=lanes * n, inputs=inputs, device=args.device, block_dim=block_dim)  # compile
                 wp.synchronize_device(args.device)
                 values = [o.numpy().astype(np.float64) for o in outputs]
                 if reference is None:
                     reference = values
                 diff = max(float(np.max(np.abs(v - r)) / max(np.max(np.abs(r)), 1e-300))
                            for v, r in zip(values, reference))
-                times = time_launches(kernel, inputs, n, args.device, block_dim, args.launches, args.repeats)
+                times = time_launches(kernel, inputs, lanes * n, args.device, block_dim, args.launches, args.repeats)
                 ms = statistics.median(times)
-                row = {"loop": loop, "max_registers": cap, "block_dim": block_dim, "ms": ms, "ms_all": times,
+                row = {"loop": loop, "max_registers": cap, "block_dim": block_dim, "lanes": lanes, "ms": ms,
+                       "ms_all": times,
                        "registers": res.get("registers"), "frame_bytes": res.get("frame_bytes"),
                        "warps_per_sm": cubin_info.max_warps(res["registers"], block_dim) if res else None,
                        "max_rel_diff": diff, "particles": n}
                 rows.append(row)
-                print(f"{loop} cap {cap} block {block_dim}: {ms:.3f} ms, regs {row['registers']}, "
+                print(f"{loop} cap {cap} lanes {lanes} block {block_dim}: {ms:.3f} ms, regs {row['registers']}, "
                       f"spill {row['frame_bytes']} B, rel diff {diff:.1e}", file=sys.stderr, flush=True)
                 if loop not in best or ms < best[loop]["ms"]:
                     best[loop] = row
                 write(args, rows, dev)
     print(f"{dev.name}, {args.precision}, {n:,} particles, {args.launches} launches x {args.repeats}")
-    print("| kernel | register cap | block | ms per launch | registers | spill (B) | warps/SM | max rel. diff |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| kernel | register cap | lanes | block | ms per launch | registers | spill (B) | warps/SM | max rel. diff |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['loop']} | {r['max_registers'] or '-'} | {r['block_dim']} | {r['ms']:.3f} | {r['registers']} | "
+        print(f"| {r['loop']} | {r['max_registers'] or '-'} | {r['lanes']} | {r['block_dim']} | {r['ms']:.3f} | "
+              f"{r['registers']} | "
               f"{r['frame_bytes']} | {r['warps_per_sm']} | {r['max_rel_diff']:.1e} |")
     m, g = best["momentum-energy"], best["velocity gradient"]  # (pack rows are not candidates)
     print(f"BEST SPHWARP_PAIR_BLOCK_DIM={m['block_dim']} SPHWARP_PAIR_MAX_REGISTERS={m['max_registers'] or ''} "
-          f"SPHWARP_GRADIENT_MAX_REGISTERS={g['max_registers'] or ''} (velocity gradient best at block {g['block_dim']})")
+          f"SPHWARP_GRADIENT_MAX_REGISTERS={g['max_registers'] or ''} SPHWARP_LIST_LANES={m['lanes']} "
+          f"(velocity gradient best at block {g['block_dim']}, lanes {g['lanes']})")
     return 0
 
 

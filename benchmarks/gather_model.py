@@ -95,31 +95,38 @@ def distinct_per_group(keys: np.ndarray, active: np.ndarray) -> np.ndarray:
 
 
 def count_passes(nbr: np.ndarray, count: np.ndarray, owner: np.ndarray, x: np.ndarray, h: np.ndarray,
-                 support: float, real: int, chunk: int = 16) -> dict:
+                 support: float, real: int, chunk: int = 16, lanes: int = 1) -> dict:
     """Passes per particle of each loop and layout (and the index loads), for list ``nbr``
-    (capacity x n, column-major rows), ``count`` (n), ``owner`` (n); x, h for the support test."""
+    (capacity x n, column-major rows), ``count`` (n), ``owner`` (n); x, h for the support test.
+    With ``lanes`` threads per row (kernels/lanes.py) thread t works on row t // lanes and reads
+    its entries t % lanes, t % lanes + lanes, ...; a warp holds 32 / lanes rows."""
     cap, n = nbr.shape
     listed = np.where(count <= cap, count, 0)  # overflowing rows go to the grid scan
-    pad = (-n) % WARP
-    tids = np.arange(n + pad)
-    valid_tid = tids < n
-    t = np.minimum(tids, n - 1)
-    owners = owner[t].reshape(-1, WARP)
-    rows_listed = np.where(valid_tid, listed[t], 0).reshape(-1, WARP)
+    threads = n * lanes
+    pad = (-threads) % WARP
+    tids = np.arange(threads + pad)
+    valid_tid = tids < threads
+    trow = np.minimum(tids // lanes, n - 1)
+    tlane = tids % lanes
+    owners = owner[trow].reshape(-1, WARP)
+    rows_listed = np.where(valid_tid, listed[trow], 0)
     lay = layouts(real, n)
     passes = {loop: {name: 0 for name in d} for loop, d in lay.items()}
     index_passes = 0
-    for c0 in range(0, int(listed.max()), chunk):
-        cs = np.arange(c0, min(c0 + chunk, int(listed.max())))
-        j = nbr[cs][:, t].reshape(len(cs), -1, WARP).transpose(1, 0, 2).astype(np.int64)  # (warps, c, lane)
-        act = cs[None, :, None] < rows_listed[:, None, :]
+    iterations = -(-int(listed.max()) // lanes)
+    for k0 in range(0, iterations, chunk):
+        ks = np.arange(k0, min(k0 + chunk, iterations))
+        c = ks[:, None] * lanes + tlane[None, :]  # (k, thread): the entry each thread reads
+        act = (c < rows_listed[None, :]).reshape(len(ks), -1, WARP).transpose(1, 0, 2)  # (warps, k, lane)
+        cc = np.minimum(c, cap - 1)
+        j = nbr[cc, trow[None, :]].reshape(len(ks), -1, WARP).transpose(1, 0, 2).astype(np.int64)
         j = np.where(act, j, 0)
         i = owners[:, None, :]
         rij = np.linalg.norm(x[i] - x[j], axis=-1)
         inside = act & (rij < 0.5 * support * (h[i] + h[j])) & (rij > 0.0)
-        # the index loads: 32 consecutive int32 of row c
-        idx_line = ((cs[None, :, None] * n + tids.reshape(-1, WARP)[:, None, :]) * 4) // LINE
-        index_passes += distinct_per_group(np.broadcast_to(idx_line, act.shape).copy(), act).sum()
+        # the index loads: int32 entries c of the threads' rows
+        idx_line = ((cc * n + trow[None, :]) * 4 // LINE).reshape(len(ks), -1, WARP).transpose(1, 0, 2)
+        index_passes += distinct_per_group(idx_line.astype(np.int64), act).sum()
         for loop, d in lay.items():
             for name, loads in d.items():
                 total = 0
@@ -130,11 +137,12 @@ def count_passes(nbr: np.ndarray, count: np.ndarray, owner: np.ndarray, x: np.nd
                 passes[loop][name] += total
     out = {loop: {name: v / n for name, v in d.items()} for loop, d in passes.items()}
     out["index"] = index_passes / n
+    out["lanes"] = lanes
     return out
 
 
 def measure(size: float, precision: str, orders: list[str], sort_rows: bool = False,
-            cell_fraction: float = 1.0) -> dict:
+            cell_fraction: float = 1.0, lanes: tuple = (1,)) -> dict:
     from bench_devices import build
     from sphwarp.kernels import sph_kernel
 
@@ -151,10 +159,11 @@ def measure(size: float, precision: str, orders: list[str], sort_rows: bool = Fa
         h = sim.state.smoothing_length.numpy().astype(np.float64)
         real = 4 if precision == "float32" else 8
         nbr, counts = g.nbr.numpy(), g.counts()
-        c = count_passes(nbr, counts, g.owner.numpy(), x, h, sph_kernel.SUPPORT, real)
-        c["particles"] = sim.n_particles
-        c["entries_per_row"] = float(np.minimum(counts, g.capacity).mean())
-        results[order] = c
+        for ln in lanes:
+            c = count_passes(nbr, counts, g.owner.numpy(), x, h, sph_kernel.SUPPORT, real, lanes=ln)
+            c["particles"] = sim.n_particles
+            c["entries_per_row"] = float(np.minimum(counts, g.capacity).mean())
+            results[order if ln == 1 else f"{order}, {ln} lanes"] = c
         if sort_rows:  # the same list with each row's entries in ascending index order
             big = np.iinfo(np.int32).max
             rows = np.arange(nbr.shape[0])[:, None] < np.minimum(counts, nbr.shape[0])[None, :]
@@ -162,7 +171,7 @@ def measure(size: float, precision: str, orders: list[str], sort_rows: bool = Fa
             sorted_nbr = np.where(rows, sorted_nbr, 0).astype(np.int32)
             c = count_passes(sorted_nbr, counts, g.owner.numpy(), x, h, sph_kernel.SUPPORT, real)
             c["particles"] = sim.n_particles
-            c["entries_per_row"] = results[order]["entries_per_row"]
+            c["entries_per_row"] = float(np.minimum(counts, g.capacity).mean())
             results[order + ", rows sorted"] = c
     return results
 
@@ -188,9 +197,11 @@ def main(argv=None) -> int:
     p.add_argument("--order", default="run,cell")
     p.add_argument("--sort-rows", action="store_true", help="also count the list with sorted rows")
     p.add_argument("--cell-fraction", type=float, default=1.0, help="grid cell size in units of the reach")
+    p.add_argument("--lanes", default="1", help="threads per list row to count (kernels/lanes.py), e.g. 1,2,4,8")
     p.add_argument("--out", default=None)
     args = p.parse_args(argv)
-    res = measure(args.size, args.precision, args.order.split(","), args.sort_rows, args.cell_fraction)
+    res = measure(args.size, args.precision, args.order.split(","), args.sort_rows, args.cell_fraction,
+                  tuple(int(v) for v in args.lanes.split(",")))
     print(table(res, args.precision))
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=1))

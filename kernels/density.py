@@ -26,6 +26,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from . import boundary, gather, neighbor_list, sph_kernel
+from . import lanes as lanes_kernels
 from .types import module_name, real_types
 
 
@@ -114,7 +115,8 @@ def build(precision: str) -> SimpleNamespace:
 
 
 @functools.cache
-def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None) -> SimpleNamespace:
+def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None,
+                     lanes: int = 1) -> SimpleNamespace:
     """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
@@ -122,7 +124,8 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     hash grid for the rows the list does not hold, and ``velocity_gradient_images`` adds the mirror
     images and finishes. Without ``images`` (no code for them: fewer registers), the first two
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
-    ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``).
+    ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``);
+    ``lanes`` (CUDA only) is its threads per list row (kernels/lanes.py, ``pair_kernels``).
 
     Outputs: L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
     with ``corrected``, B_i = M_i^-1 is written to ``correction`` (for the momentum equation)."""
@@ -134,7 +137,11 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
     Plane = B.Plane
-    M = f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}"
+    if not lanes_kernels.valid(lanes):
+        raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {lanes_kernels.MAX_LANES}")
+    _, _, _, lane_sum33 = lanes_kernels.build(precision)
+    LANES = int(lanes)
+    M = f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
     SUPPORT = sph_kernel.SUPPORT
     FINISH = not images
 
@@ -176,10 +183,12 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                                correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
         """The listed neighbours of the rows the list holds in full."""
         tid = wp.tid()
-        listed = NL.listed(nbr_count, nbr_capacity, tid)
+        row = tid // wp.static(LANES)  # with several lanes per row (kernels/lanes.py)
+        lane = tid - row * wp.static(LANES)
+        listed = NL.listed(nbr_count, nbr_capacity, row)
         if listed < 0:  # velocity_gradient_scan's row
             return
-        i = nbr_owner[tid]
+        i = nbr_owner[row]
         n = x.shape[0]
         q0 = load4(packed, i)
         q1 = load4(packed, n + i)
@@ -188,14 +197,19 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         vi = vec3(q1[0], q1[1], q1[2])
         L = mat33()
         Mc = mat33()
-        for c in range(listed):
-            j = nbr[c, tid]
+        for c in range(lane, listed, wp.static(LANES)):
+            j = nbr[c, row]
             p0 = load4(packed, j)
             p1 = load4(packed, n + j)
             dL, dM = D.gradient_terms(xi - vec3(p0[0], p0[1], p0[2]), Real(0.5) * (hi + p0[3]), p1[3],
                                       vec3(p1[0], p1[1], p1[2]) - vi, corrected, p)
             L += dL
             Mc -= dM
+        if wp.static(LANES > 1):  # the row's sums from its lanes' partial sums, stored by lane 0
+            L = lane_sum33(L, wp.static(LANES))
+            Mc = lane_sum33(Mc, wp.static(LANES))
+            if lane != 0:
+                return
         store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
     @wp.kernel(module=M)
@@ -259,13 +273,14 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
     def sequence(capacity: int) -> list:
-        """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none)."""
-        kernels = [pack_gradient, velocity_gradient_list] if capacity > 0 else []
-        kernels.append(velocity_gradient_scan)
+        """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none),
+        each with its threads per particle (launch dimension ``factor`` x n)."""
+        kernels = [(pack_gradient, 1), (velocity_gradient_list, LANES)] if capacity > 0 else []
+        kernels.append((velocity_gradient_scan, 1))
         if images:
-            kernels.append(velocity_gradient_images)
+            kernels.append((velocity_gradient_images, 1))
         return kernels
 
     return SimpleNamespace(pack_gradient=pack_gradient, velocity_gradient_list=velocity_gradient_list, vec4=vec4,
                            velocity_gradient_scan=velocity_gradient_scan,
-                           velocity_gradient_images=velocity_gradient_images, sequence=sequence)
+                           velocity_gradient_images=velocity_gradient_images, sequence=sequence, lanes=LANES)

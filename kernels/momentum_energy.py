@@ -82,6 +82,7 @@ from types import SimpleNamespace
 import warp as wp
 
 from . import boundary, gather, neighbor_list, sph_kernel
+from . import lanes as lanes_kernels
 from .types import module_name, real_types
 
 
@@ -172,7 +173,7 @@ PACKED_ROW = {True: 7, False: 6}
 
 @functools.cache
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True,
-                 max_registers: int | None = None) -> SimpleNamespace:
+                 max_registers: int | None = None, lanes: int = 1) -> SimpleNamespace:
     """The momentum-energy pair loop as kernels with one signature, launched in order
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
@@ -200,7 +201,11 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     (the default) is the general kernel; the stepper specialises on CUDA only, where the pair loop
     is bound by registers (benchmarks/RESULTS.md): one loop per kernel, and no code for absent
     terms, lets more warps share a multiprocessor. ``max_registers`` caps the list kernel's
-    registers per thread on CUDA (``__maxnreg__``; spills go to local memory)."""
+    registers per thread on CUDA (``__maxnreg__``; spills go to local memory). ``lanes`` (CUDA only,
+a power of two) is the number of threads per list row of the list kernel, launched with
+``lanes`` x n threads (``sequence`` gives each kernel's factor; kernels/lanes.py)."""
+    if not lanes_kernels.valid(lanes):
+        raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {lanes_kernels.MAX_LANES}")
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec4 = wp.types.vector(4, Real)
@@ -210,7 +215,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     NL = neighbor_list.build(precision)
     load4 = gather.build(precision)
     Plane = B.Plane
-    M = f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
+    lane_sum, lane_max, lane_sum3, _ = lanes_kernels.build(precision)
+    LANES = int(lanes)
+    M = (f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
+         + (f"l{LANES}" if LANES > 1 else ""))
     SUPPORT = sph_kernel.SUPPORT
     ART, HG, FINISH = bool(art), bool(hourglass), not images
     ROW = PACKED_ROW[ART]
@@ -430,10 +438,12 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         """The listed neighbours (kernels/neighbor_list.py) of the rows the list holds in full,
         from ``packed``. ``stress_term`` is sigma/rho^2 B from ``effective_stress``."""
         tid = wp.tid()
-        listed = NL.listed(nbr_count, nbr_capacity, tid)
+        row = tid // wp.static(LANES)  # with several lanes per row (kernels/lanes.py)
+        lane = tid - row * wp.static(LANES)
+        listed = NL.listed(nbr_count, nbr_capacity, row)
         if listed < 0:  # no list, or more neighbours than it holds: momentum_energy_scan's row
             return
-        i = nbr_owner[tid]
+        i = nbr_owner[row]
         n = x.shape[0]
         q0 = load4(packed, i)
         q1 = load4(packed, n + i)
@@ -453,12 +463,18 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         a = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
-        for c in range(listed):
-            da, dde, mu = packed_terms(nbr[c, tid], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed, n,
+        for c in range(lane, listed, wp.static(LANES)):
+            da, dde, mu = packed_terms(nbr[c, row], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed, n,
                                        use_art_stress, art_n, corrected, hourglass, hg_grad_v, p)
             a += da
             de += dde
             mu_max = wp.max(mu_max, mu)
+        if wp.static(LANES > 1):  # the row's total from its lanes' partial sums, stored by lane 0
+            a = lane_sum3(a, wp.static(LANES))
+            de = lane_sum(de, wp.static(LANES))
+            mu_max = lane_max(mu_max, wp.static(LANES))
+            if lane != 0:
+                return
         store(i, a, de, mu_max, hi, ci, rhoi, material_id, materials, p, accel, de_dt, mu_signal, dt_signal)
 
     @wp.kernel(module=M)
@@ -572,13 +588,14 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         wp.atomic_min(dt_signal, 0, E.cfl_dt(hi, ci, rhoi, mu_max, a, materials[material_id[i]].shear_modulus, p))
 
     def sequence(capacity: int) -> list:
-        """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none)."""
-        kernels = [pack_neighbours, momentum_energy_list] if capacity > 0 else []
-        kernels.append(momentum_energy_scan)
+        """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none),
+        each with its threads per particle (launch dimension ``factor`` x n)."""
+        kernels = [(pack_neighbours, 1), (momentum_energy_list, LANES)] if capacity > 0 else []
+        kernels.append((momentum_energy_scan, 1))
         if images:
-            kernels.append(momentum_energy_images)
+            kernels.append((momentum_energy_images, 1))
         return kernels
 
     return SimpleNamespace(pack_neighbours=pack_neighbours, momentum_energy_list=momentum_energy_list,
                            momentum_energy_scan=momentum_energy_scan, momentum_energy_images=momentum_energy_images,
-                           sequence=sequence, row=ROW, vec4=vec4)
+                           sequence=sequence, row=ROW, vec4=vec4, lanes=LANES)

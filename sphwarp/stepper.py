@@ -27,6 +27,7 @@ import warp as wp
 from sphwarp.kernels import density as density_kernels
 from sphwarp.kernels import eos as eos_kernels
 from sphwarp.kernels import integrate as integrate_kernels
+from sphwarp.kernels import lanes as lanes_kernels
 from sphwarp.kernels import momentum_energy as momentum_kernels
 from sphwarp.kernels import particle as particle_kernels
 from sphwarp.kernels import reorder as reorder_kernels
@@ -91,10 +92,11 @@ def cuda_tuning() -> dict:
     """Launch settings of the pair loops on CUDA, from the environment (for benchmarks/):
     ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256), ``SPHWARP_PAIR_MAX_REGISTERS`` and
     ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
-    list kernels; default: the compiler's choice)."""
+    list kernels; default: the compiler's choice), ``SPHWARP_LIST_LANES`` (threads per list row of
+    both list kernels, a power of two up to 32, kernels/lanes.py; default 1)."""
     out = {}
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
-                      ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS")):
+                      ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES")):
         value = os.environ.get(name, "").strip()
         if value:
             try:
@@ -103,6 +105,11 @@ def cuda_tuning() -> dict:
                 raise ValueError(f"environment variable {name}={value!r}: not an integer") from None
             if out[key] <= 0:
                 raise ValueError(f"environment variable {name}={value!r}: must be positive")
+    if "lanes" in out and not lanes_kernels.valid(out["lanes"]):
+        raise ValueError(f"environment variable SPHWARP_LIST_LANES={out['lanes']}: must be 1, 2, 4, 8, 16 or 32")
+    if out.get("lanes", 1) > 1 and out.get("block_dim", 256) % 32 != 0:
+        raise ValueError(f"environment variable SPHWARP_PAIR_BLOCK_DIM={out['block_dim']}: must be a multiple of 32 "
+                         "with SPHWARP_LIST_LANES > 1 (a row's lanes share a warp)")
     return out
 
 
@@ -127,9 +134,10 @@ class Stepper:
         self.pair_block_dim = tuning.get("block_dim", 256)
         self.k_pairs = momentum_kernels.pair_kernels(
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
-            images=has_planes or not cuda, max_registers=tuning.get("max_registers"))
+            images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=tuning.get("lanes", 1))
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
-                                                           max_registers=tuning.get("gradient_max_registers"))
+                                                           max_registers=tuning.get("gradient_max_registers"),
+                                                           lanes=tuning.get("lanes", 1))
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()
@@ -238,8 +246,8 @@ class Stepper:
 
     def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
         inputs = self.gradient_inputs(x, v, rho, h, out)
-        for kernel in self.k_gradient.sequence(self.grid.capacity):
-            wp.launch(kernel, dim=self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
+        for kernel, lanes in self.k_gradient.sequence(self.grid.capacity):
+            wp.launch(kernel, dim=lanes * self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def update_particles(self, e, clock: Clock, out: State, advance: bool) -> None:
         """Every per-particle stage between the two pair loops, one pass (kernels/particle.py):
@@ -273,8 +281,8 @@ class Stepper:
 
     def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
         inputs = self.momentum_inputs(x, v, rho, h, sound_speed, clock, out)
-        for kernel in self.k_pairs.sequence(self.grid.capacity):
-            wp.launch(kernel, dim=self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
+        for kernel, lanes in self.k_pairs.sequence(self.grid.capacity):
+            wp.launch(kernel, dim=lanes * self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def choose_dt(self, clock: Clock) -> None:
         wp.launch(self.k_integrate.choose_dt, dim=1,

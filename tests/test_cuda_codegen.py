@@ -77,3 +77,67 @@ def test_max_warps_per_multiprocessor():
 
     assert [cubin_info.max_warps(r, 256) for r in (255, 165, 128, 102, 80, 64, 32)] == [8, 8, 16, 16, 24, 32, 64]
     assert cubin_info.max_warps(102, 128) == 16 and cubin_info.max_warps(102, 64) == 18
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("lanes", [2, 4, 8])
+def test_list_kernels_with_lanes_sum_by_shuffles(precision, lanes, tmp_path):
+    """kernels/lanes.py: with ``lanes`` threads per row the list kernels end with butterfly
+    shuffles, log2(lanes) per summed 32-bit word and nothing else added to the loop: the momentum
+    loop sums a (3), de and the maximum of mu (5 values), the gradient loop L and M (18 values);
+    a float64 value is shuffled as two words. No spills, and the float32 momentum kernel keeps
+    within the 128 registers that fit two blocks of 256 threads per multiprocessor."""
+    import math
+    import re
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import cubin_info
+    from sphwarp.kernels import density, momentum_energy
+
+    wp.init()
+    words = 1 if precision == "float32" else 2
+    for kernel, values in [
+            (momentum_energy.pair_kernels(precision, art=True, hourglass=False, images=False,
+                                          lanes=lanes).momentum_energy_list, 5),
+            (density.gradient_kernels(precision, images=False, lanes=lanes).velocity_gradient_list, 18)]:
+        ptx = wp.compile_aot_module(kernel.module, arch=90, module_dir=tmp_path / kernel.key, use_ptx=True)[0]
+        text = ptx.read_text()
+        body = text[text.index(f".entry {kernel.key}"):]
+        body = body[:body.index("\n}\n")]
+        assert len(re.findall(r"shfl\.sync\.bfly", body)) == values * words * int(math.log2(lanes)), kernel.key
+        res = cubin_info.module_resources(kernel.module, 90)[kernel.key.split("__locals__")[-1]]
+        assert res.get("frame_bytes", 0) == 0, res
+        if precision == "float32" and values == 5:
+            assert res["registers"] <= 128, res
+
+
+def test_lanes_setting_is_checked():
+    from sphwarp.kernels import lanes, momentum_energy
+
+    assert [n for n in range(0, 65) if lanes.valid(n)] == [1, 2, 4, 8, 16, 32]
+    with pytest.raises(ValueError, match="power of two"):
+        momentum_energy.pair_kernels("float32", lanes=3)
+
+
+def test_cuda_tuning_reads_the_environment(monkeypatch):
+    """sphwarp/stepper.py ``cuda_tuning``: the launch settings of the pair loops on CUDA, each
+    checked with a message naming its variable."""
+    from sphwarp.stepper import cuda_tuning
+
+    for name in ("SPHWARP_PAIR_BLOCK_DIM", "SPHWARP_PAIR_MAX_REGISTERS", "SPHWARP_GRADIENT_MAX_REGISTERS",
+                 "SPHWARP_LIST_LANES"):
+        monkeypatch.delenv(name, raising=False)
+    assert cuda_tuning() == {}
+    monkeypatch.setenv("SPHWARP_LIST_LANES", "4")
+    monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
+    assert cuda_tuning() == {"lanes": 4, "block_dim": 128}
+    for value, match in (("3", "SPHWARP_LIST_LANES=3"), ("x", "not an integer"), ("64", "SPHWARP_LIST_LANES=64")):
+        monkeypatch.setenv("SPHWARP_LIST_LANES", value)
+        with pytest.raises(ValueError, match=match):
+            cuda_tuning()
+    monkeypatch.setenv("SPHWARP_LIST_LANES", "4")
+    monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "48")
+    with pytest.raises(ValueError, match="multiple of 32"):
+        cuda_tuning()

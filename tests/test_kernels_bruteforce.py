@@ -278,8 +278,8 @@ def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0,
                 corrected=corrected, p=sph_params(s.precision, s.d, kernel), grad_v=grad_v, drho_dt=drho,
                 correction=s.out("tensor"),  # also the list and scan kernels' scratch for the image kernel
                 packed=wp.zeros(2 * s.n, dtype=density_kernels.gradient_kernels(s.precision).vec4, device=s.device))
-    for k in density_kernels.gradient_kernels(s.precision, **specialise).sequence(capacity_of(nb)):
-        launch(k, s.n, s.device, **args)
+    for k, lanes in density_kernels.gradient_kernels(s.precision, **specialise).sequence(capacity_of(nb)):
+        launch(k, lanes * s.n, s.device, **args)
     return grad_v.numpy().astype(np.float64), drho.numpy().astype(np.float64)
 
 
@@ -572,8 +572,8 @@ def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbo
                 de_dt=de, mu_signal=s.out("scalar"), dt_signal=dt_signal)
     kernels = momentum_kernels.pair_kernels(s.precision, **specialise)
     args["packed"] = wp.zeros(s.n * kernels.row, dtype=kernels.vec4, device=s.device)
-    for k in kernels.sequence(capacity_of(nb)):
-        launch(k, s.n, s.device, **args)
+    for k, lanes in kernels.sequence(capacity_of(nb)):
+        launch(k, lanes * s.n, s.device, **args)
     return accel.numpy().astype(np.float64), de.numpy().astype(np.float64), float(dt_signal.numpy()[0])
 
 
@@ -733,16 +733,22 @@ def test_hourglass_pair_term(rng, dimension, precision, device, neighbors, launc
 
 
 SPECIALISED = [dict(art=False, hourglass=False, images=False), dict(art=True, hourglass=False, images=False),
-               dict(art=False, hourglass=True, images=True)]
+               dict(art=False, hourglass=True, images=True), dict(art=True, hourglass=False, images=False, lanes=4),
+               dict(art=True, hourglass=True, images=True, lanes=8)]
 
 
-@pytest.mark.parametrize("spec", SPECIALISED, ids=["plain", "art", "hourglass-images"])
+@pytest.mark.parametrize("spec", SPECIALISED, ids=["plain", "art", "hourglass-images", "art-lanes4",
+                                                   "general-lanes8"])
 def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precision, device, neighbors, spec, launch):
     """The stepper's CUDA builds (kernels/momentum_energy.py ``pair_kernels`` and kernels/density.py
-    ``gradient_kernels`` without the code of absent terms) give what the general build gives, on a
-    system with exactly the terms the build keeps switched on (artificial stress, hourglass
-    viscosity, a mirror plane), corrected gradients and each neighbour search. Same arithmetic in
-    the same order: equal to the pair tests' tolerance (assert_close)."""
+    ``gradient_kernels`` without the code of absent terms, and with several threads per list row:
+    kernels/lanes.py) give what the general build gives, on a system with exactly the terms the
+    build keeps switched on (artificial stress, hourglass viscosity, a mirror plane), corrected
+    gradients and each neighbour search. Same arithmetic, in the same order without lanes, in
+    partial sums with them: equal to the pair tests' tolerance (assert_close, a few ulps of the
+    largest pair term). Lanes need CUDA (register shuffles)."""
+    if spec.get("lanes", 1) > 1 and not wp.get_device(device).is_cuda:
+        pytest.skip("several lanes per row need CUDA (kernels/lanes.py)")
     s = System(rng, dimension, precision, device)
     sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
     correction = np.tile(np.eye(3), (s.n, 1, 1)) + 0.1 * rng.normal(size=(s.n, 3, 3))
@@ -762,7 +768,8 @@ def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precis
         assert_close(a, b, precision, what)
     assert special[2] == pytest.approx(general[2], rel=TOL[precision], abs=0.0)
     grad = dict(neighbors=neighbors, corrected=1, planes=kw.get("planes"))
-    for what, a, b in zip(("grad v", "drho/dt"), run_velocity_gradient(s, launch, specialise={"images": spec["images"]}, **grad),
+    grad_spec = {"images": spec["images"], "lanes": spec.get("lanes", 1)}
+    for what, a, b in zip(("grad v", "drho/dt"), run_velocity_gradient(s, launch, specialise=grad_spec, **grad),
                           run_velocity_gradient(s, launch, **grad)):
         assert_close(a, b, precision, what)
 

@@ -127,3 +127,30 @@ def test_gather_passes_count_distinct_lines():
     over = np.full(n, 5, dtype=np.int32)  # more neighbours than the list's 1 row: no list loop
     p = gather_model.count_passes(same, over, owner, x, h, 2.0, 4)
     assert p["momentum"]["planes"] == 0.0
+
+
+def test_gather_passes_with_lanes_per_row():
+    """gather_model with several threads per row (kernels/lanes.py): 64 particles whose rows hold
+    4 consecutive particles each (row i: 4 i .. 4 i + 3, modulo 64), float32 planes. One thread
+    per row: at each entry a warp's 32 threads read every 4th particle, 16 particles in 8 lines,
+    so 4 entries x 2 warps x 8 lines = 64 passes per plane, 7 per particle for the 7 momentum
+    planes; the index loads take one line per warp and entry (8 in all). Four lanes per row: a warp
+    holds 8 rows, reads 32 consecutive particles in its one iteration, 4 lines; 8 warps x 4 = 32
+    passes per plane (3.5 per particle), and the index loads touch 4 lines per warp (one per entry
+    column)."""
+    import numpy as np
+
+    import gather_model
+
+    n = 64
+    x = np.zeros((n, 3))
+    x[:, 0] = np.arange(n) * 1e-3
+    h = np.full(n, 1.0)
+    owner = np.arange(n)
+    count = np.full(n, 4, dtype=np.int32)
+    nbr = ((4 * np.arange(n)[None, :] + np.arange(4)[:, None]) % n).astype(np.int32)
+    one = gather_model.count_passes(nbr, count, owner, x, h, 2.0, 4)
+    four = gather_model.count_passes(nbr, count, owner, x, h, 2.0, 4, lanes=4)
+    assert one["momentum"]["planes"] == 7.0 and one["index"] == 8 / n
+    assert four["momentum"]["planes"] == 3.5 and four["index"] == 32 / n
+    assert four["velocity gradient"]["planes"] == 2 * 32 / n
