@@ -124,8 +124,10 @@ def count_passes(nbr: np.ndarray, count: np.ndarray, owner: np.ndarray, x: np.nd
         i = owners[:, None, :]
         rij = np.linalg.norm(x[i] - x[j], axis=-1)
         inside = act & (rij < 0.5 * support * (h[i] + h[j])) & (rij > 0.0)
-        # the index loads: int32 entries c of the threads' rows
-        idx_line = ((cc * n + trow[None, :]) * 4 // LINE).reshape(len(ks), -1, WARP).transpose(1, 0, 2)
+        # the index loads: entry c of row r at c n + r; with lanes, thread t's k-th entry at k lanes n + t
+        # (sphwarp/neighbors.py), so a warp's 32 threads read 32 consecutive int32
+        address = cc * n + trow[None, :] if lanes == 1 else ks[:, None] * (lanes * n) + tids[None, :]
+        idx_line = (address * 4 // LINE).reshape(len(ks), -1, WARP).transpose(1, 0, 2)
         index_passes += distinct_per_group(idx_line.astype(np.int64), act).sum()
         for loop, d in lay.items():
             for name, loads in d.items():
@@ -158,7 +160,7 @@ def measure(size: float, precision: str, orders: list[str], sort_rows: bool = Fa
         x = sim.state.position.numpy().astype(np.float64)
         h = sim.state.smoothing_length.numpy().astype(np.float64)
         real = 4 if precision == "float32" else 8
-        nbr, counts = g.nbr.numpy(), g.counts()
+        nbr, counts = g.table(), g.counts()
         for ln in lanes:
             c = count_passes(nbr, counts, g.owner.numpy(), x, h, sph_kernel.SUPPORT, real, lanes=ln)
             c["particles"] = sim.n_particles

@@ -197,8 +197,9 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         vi = vec3(q1[0], q1[1], q1[2])
         L = mat33()
         Mc = mat33()
-        for c in range(lane, listed, wp.static(LANES)):
-            j = nbr[c, row]
+        # lane l's entries l, l + LANES, ... are column tid of the list (kernels/neighbor_list.py)
+        for k in range((listed - lane + wp.static(LANES - 1)) // wp.static(LANES)):
+            j = nbr[k, tid]
             p0 = load4(packed, j)
             p1 = load4(packed, n + j)
             dL, dM = D.gradient_terms(xi - vec3(p0[0], p0[1], p0[2]), Real(0.5) * (hi + p0[3]), p1[3],

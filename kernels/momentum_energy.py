@@ -463,8 +463,9 @@ a power of two) is the number of threads per list row of the list kernel, launch
         a = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
-        for c in range(lane, listed, wp.static(LANES)):
-            da, dde, mu = packed_terms(nbr[c, row], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed, n,
+        # lane l's entries l, l + LANES, ... are column tid of the list (kernels/neighbor_list.py)
+        for k in range((listed - lane + wp.static(LANES - 1)) // wp.static(LANES)):
+            da, dde, mu = packed_terms(nbr[k, tid], xi, vi, hi, ti, ri, spi, ofi, ci, rhoi, li, packed, n,
                                        use_art_stress, art_n, corrected, hourglass, hg_grad_v, p)
             a += da
             de += dde

@@ -3,6 +3,8 @@
 ``build_neighbor_list`` scans the hash grid once (3^d cells, about 6 candidates per true
 neighbour in 3D) and stores, for the particle visited by thread ``tid``, the indices j of its
 neighbours (j != i, 0 < r_ij < 2 h_ij, h_ij = (h_i + h_j)/2) in ``nbr[c, tid]``, c = 0, 1, ...
+(with ``lanes`` threads per row, kernels/lanes.py: in ``nbr[c // lanes, lanes tid + c % lanes]``,
+so that lane l of row tid, thread lanes tid + l, finds its entries l, l + lanes, ... in its column).
 The velocity-gradient and momentum-energy loops then walk exactly those neighbours: every thread
 of a warp does useful pair work at every iteration, instead of the warp executing the pair body
 whenever any of its 32 threads has a candidate within range (the divergence that dominated the
@@ -84,13 +86,14 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.kernel(module=M)
     def build_neighbor_list(grid: wp.uint64, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
-                            h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32),
+                            h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32), lanes: int,
                             # outputs
                             nbr: wp.array2d(dtype=wp.int32), count: wp.array(dtype=wp.int32),
                             count_max: wp.array(dtype=wp.int32), owner: wp.array(dtype=wp.int32),
                             x_ref: wp.array(dtype=vec3), h_ref: wp.array(dtype=Real),
                             h_max_ref: wp.array(dtype=Real), build_count: wp.array(dtype=wp.int32)):
-        """If ``rebuild[0]``: nbr[c, tid] = c-th neighbour (r < 2 h_ij + skin) of particle
+        """If ``rebuild[0]``: entry c of row tid (``nbr[c // lanes, lanes tid + c % lanes]``) = c-th
+        neighbour (r < 2 h_ij + skin) of particle
         owner[tid] = hash_grid_point_id(grid, tid); count[tid] = how many; x_ref, h_ref, h_max_ref
         = x, h, h_max (what the list was built from: the same inputs rebuild the same list)."""
         if rebuild[0] == 0:
@@ -102,7 +105,7 @@ def build(precision: str) -> SimpleNamespace:
         i = wp.hash_grid_point_id(grid, tid)
         xi = x[i]
         hi = h[i]
-        capacity = nbr.shape[0]
+        capacity = nbr.shape[0] * lanes
         c = int(0)
         radius = Real(SUPPORT) * h_max[0] + skin
         # The query yields every point of the 3^d cells, most of them out of reach: a test on the
@@ -116,7 +119,7 @@ def build(precision: str) -> SimpleNamespace:
                 r = wp.length(d)
                 if r < Real(SUPPORT) * hij + skin and r > Real(0.0):
                     if c < capacity:
-                        nbr[c, tid] = j
+                        nbr[c // lanes, lanes * tid + c % lanes] = j
                     c += 1
         count[tid] = c
         owner[tid] = i

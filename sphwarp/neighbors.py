@@ -6,7 +6,9 @@ hash grid's dimensions are chosen per problem dimension: a 1D rod gets all its c
 instead of 128 cells hashed over and over.
 
 The list has a fixed capacity per particle (``nbr`` is a (capacity, N) int32 array, 4 bytes
-per entry). A particle with more neighbours than that is still computed exactly: the pair
+per entry; with ``lanes`` threads per row, kernels/lanes.py, a (capacity / lanes, lanes N) array
+whose column ``lanes r + l`` holds entries l, l + lanes, ... of row r: each thread's entries are
+one column, read coalesced; :meth:`NeighborGrid.table` gives the (capacity, N) view). A particle with more neighbours than that is still computed exactly: the pair
 loops scan the grid for it instead. :meth:`NeighborGrid.grow` (called by the host at its
 periodic checks, never inside a step) enlarges the list when the last build overflowed, so
 compression costs speed for a few steps at most, never accuracy. ``capacity=0`` means no list:
@@ -47,10 +49,12 @@ class NeighborGrid:
         list_capacity: neighbours stored per particle (0: no list, loops scan the grid).
         skin: the Verlet skin in m (0: the list is rebuilt at every evaluation; see
             kernels/neighbor_list.py). ``cell_size`` should include it.
+        lanes: threads per list row of the pair loops that read the list (kernels/lanes.py); the
+            capacity is rounded up to a multiple of it.
     """
 
     def __init__(self, dimension: int, cell_size: float, grid_cells: int, n: int, precision: str, device,
-                 list_capacity: int = 0, skin: float = 0.0):
+                 list_capacity: int = 0, skin: float = 0.0, lanes: int = 1):
         total = grid_cells ** 3
         if dimension == 1:
             dims = (total, 1, 1)
@@ -80,11 +84,21 @@ class NeighborGrid:
         self.motion = wp.array(neighbor_list_kernels.motion_reset(), dtype=real, device=device)  # list_stale
         self.build_count = wp.zeros(1, dtype=wp.int32, device=device)  # list builds so far (diagnostics)
         self.nbr = None
+        self.lanes = int(lanes)
         self._allocate(list_capacity)
 
     def _allocate(self, capacity: int) -> None:
-        self.capacity = int(capacity)
-        self.nbr = wp.zeros((max(self.capacity, 0), self.n), dtype=wp.int32, device=self.device)
+        """Room for ``capacity`` entries per row (rounded up to a multiple of ``lanes``)."""
+        L = self.lanes
+        self.capacity = -(-int(capacity) // L) * L if capacity > 0 else int(capacity)
+        self.nbr = wp.zeros((max(self.capacity, 0) // L, L * self.n), dtype=wp.int32, device=self.device)
+
+    def table(self) -> np.ndarray:
+        """The list as a (capacity, n) host array: ``table()[c, tid]`` is entry c of row tid (the
+        row of particle ``owner[tid]``), whatever the lanes' layout (one host synchronisation)."""
+        L, n = self.lanes, self.n
+        blocked = self.nbr.numpy().reshape(self.capacity // L, n, L)
+        return blocked.transpose(0, 2, 1).reshape(self.capacity, n)
 
     @property
     def id(self):
@@ -133,7 +147,7 @@ class NeighborGrid:
     def _launch_build(self, positions: wp.array, h: wp.array, h_max: wp.array) -> None:
         """The list build (kernels/neighbor_list.py), which runs if ``rebuild`` is set."""
         wp.launch(self.kernels.build_neighbor_list, dim=self.n,
-                  inputs=[self.grid.id, positions, h, h_max, self._real(self.skin), self.rebuild],
+                  inputs=[self.grid.id, positions, h, h_max, self._real(self.skin), self.rebuild, self.lanes],
                   outputs=[self.nbr, self.count, self.count_max, self.owner, self.x_ref, self.h_ref,
                            self.h_max_ref, self.build_count],
                   device=self.device)

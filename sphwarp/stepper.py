@@ -132,12 +132,13 @@ class Stepper:
         has_planes = model.planes.shape[0] > 0
         tuning = cuda_tuning() if cuda else {}
         self.pair_block_dim = tuning.get("block_dim", 256)
+        self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
         self.k_pairs = momentum_kernels.pair_kernels(
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
-            images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=tuning.get("lanes", 1))
+            images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=self.lanes)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
-                                                           lanes=tuning.get("lanes", 1))
+                                                           lanes=self.lanes)
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()
@@ -160,7 +161,7 @@ class Stepper:
             skin = config.neighbor_skin * 2.0 * h_max
         self.grid = NeighborGrid(config.dimension, config.cell_fraction * (2.0 * h_max + skin), config.grid_cells, n,
                                  precision, self.device,
-                                 list_capacity=capacity, skin=skin)
+                                 list_capacity=capacity, skin=skin, lanes=self.lanes)
         self.h_max = wp.array([h_max], dtype=T.Real, device=self.device)
         # Scratch: the predicted fields the rates are evaluated at, and the pair loops' per-particle inputs.
         self.v_pred = wp.zeros(n, dtype=T.vec3, device=self.device)

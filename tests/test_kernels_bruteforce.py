@@ -167,14 +167,15 @@ class System:
         dtype = {1: T.Real, 2: T.vec3, 3: T.mat33}[val.ndim]
         return wp.array(val.astype(T.np_dtype), dtype=dtype, device=self.device)
 
-    def grid(self, neighbors="grid"):
+    def grid(self, neighbors="grid", lanes=1):
         """(NeighborGrid built on x, x, the pair loops' neighbour arguments by name).
         "skin": a Verlet list (skin 0.5 h_max) built at positions displaced by up to a fifth of
-        the skin, then used at x, with the grid rebuilt at x (as steps after a list build)."""
+        the skin, then used at x, with the grid rebuilt at x (as steps after a list build).
+        ``lanes``: the list's layout for list kernels with that many threads per row."""
         x = self.arr("x")
         skin = 0.5 * self.h_max if neighbors == "skin" else 0.0
         g = NeighborGrid(self.d, 2.0 * self.h_max + skin, 8, self.n, self.precision, self.device,
-                         list_capacity=0 if neighbors == "grid" else self.n, skin=skin)
+                         list_capacity=0 if neighbors == "grid" else self.n, skin=skin, lanes=lanes)
         args = {"grid": g.id}
         if neighbors == "skin":
             shift = np.zeros((self.n, 3))
@@ -193,7 +194,7 @@ class System:
             if neighbors == "short":  # room for fewer than the largest count: those particles scan
                 largest = g.largest_count()
                 counts = g.counts()
-                g._allocate(largest - 1)
+                g._allocate(largest - lanes)  # (rounded up to a multiple of lanes: below largest)
                 g.build_list(x, self.arr("h"), self.h_max_array())
                 assert (counts > g.capacity).any() and (counts <= g.capacity).any()
             args.update(g.list_args())
@@ -270,7 +271,7 @@ def run_velocity_gradient(s: System, launch, kernel="cubic_spline", corrected=0,
     """The velocity-gradient kernels (``gradient_kernels(precision, **specialise)``, the general
     build by default) in their launch order."""
     specialise = specialise or {}
-    g, x, nb = s.grid(neighbors)
+    g, x, nb = s.grid(neighbors, lanes=specialise.get("lanes", 1))
     if planes is not None:
         nb = dict(nb, planes=planes)
     grad_v, drho = s.out("tensor"), s.out("scalar")
@@ -551,7 +552,7 @@ def run_momentum_energy(s: System, sigma, launch, kernel="cubic_spline", neighbo
     stress; with ``hourglass`` (zeta, L per particle), the hourglass viscosity."""
     T = s.T
     specialise = specialise or {}
-    g, x, nb = s.grid(neighbors)
+    g, x, nb = s.grid(neighbors, lanes=specialise.get("lanes", 1))
     if planes is not None:
         nb = dict(nb, planes=planes)
     if hourglass is not None:

@@ -46,7 +46,7 @@ def test_list_matches_all_pairs(rng, dimension, precision, device):
     g.build(xa)
     g.build_list(xa, ha, hmax)
     order = particle_order(g, n, device)
-    counts, nbr = g.counts(), g.nbr.numpy()
+    counts, nbr = g.counts(), g.table()
     assert want.sum(axis=1).min() >= 1 and (~want).sum() > n  # neighbours and cut-off pairs
     for tid, i in enumerate(order):
         listed = nbr[: counts[tid], tid]
@@ -61,7 +61,21 @@ def test_list_matches_all_pairs(rng, dimension, precision, device):
     assert short.grow() and short.capacity >= want.sum(axis=1).max()
     assert not short.grow() or short.largest_count() > short.capacity  # grows only on overflow
     short.build_list(xa, ha, hmax)
-    np.testing.assert_array_equal(np.sort(short.nbr.numpy()[: counts[0], 0]), np.sort(nbr[: counts[0], 0]))
+    np.testing.assert_array_equal(np.sort(short.table()[: counts[0], 0]), np.sort(nbr[: counts[0], 0]))
+    # The layout for 4 threads per row (kernels/lanes.py): entry c of row tid in column 4 tid + c % 4,
+    # row c // 4; the same entries in the same order, and a capacity rounded up to a multiple of 4.
+    for capacity in (n, 2, 9):
+        laned = NeighborGrid(dimension, 2.0 * h.max(), 8, n, precision, device, list_capacity=capacity, lanes=4)
+        assert laned.capacity % 4 == 0 and laned.capacity >= capacity and laned.nbr.shape == (laned.capacity // 4, 4 * n)
+        laned.build(xa)
+        laned.build_list(xa, ha, hmax)
+        np.testing.assert_array_equal(laned.counts(), counts)
+        table, raw = laned.table(), laned.nbr.numpy()
+        for tid in range(n):
+            m = min(counts[tid], laned.capacity)
+            np.testing.assert_array_equal(table[:m, tid], nbr[:m, tid])
+            for c in range(m):
+                assert raw[c // 4, 4 * tid + c % 4] == nbr[c, tid]
 
 
 def particle_order(g: NeighborGrid, n: int, device) -> np.ndarray:
@@ -160,7 +174,7 @@ def test_verlet_list_holds_the_pairs_within_the_skin(rng, dimension, precision, 
     hmax = wp.array([h.max()], dtype=T.Real, device=device)
     g.build(xa)
     g.build_list(xa, ha, hmax)
-    owner, counts, nbr = g.owner.numpy(), g.counts(), g.nbr.numpy()
+    owner, counts, nbr = g.owner.numpy(), g.counts(), g.table()
     assert sorted(owner) == list(range(n))  # every particle owns one row
     for tid, i in enumerate(owner):
         assert set(nbr[: counts[tid], tid]) == set(np.flatnonzero(want[i])), i
@@ -206,7 +220,7 @@ def test_verlet_list_holds_the_pairs_within_the_skin(rng, dimension, precision, 
         assert moved(moves=[(a, 0, 0.45 * skin), (b, 0, -0.45 * skin), (c, 1, 0.45 * skin)]) == 0
     g.force_rebuild()
     assert moved() == 1  # the host asked for it
-    owner, counts, nbr = g.owner.numpy(), g.counts(), g.nbr.numpy()
+    owner, counts, nbr = g.owner.numpy(), g.counts(), g.table()
     r = np.linalg.norm(base[:, None, :] - base[None, :, :], axis=2)
     want = (r < h[:, None] + h[None, :] + skin) & (r > 0.0)
     for tid, i in enumerate(owner):  # the rebuilt list: the pairs of the positions it was built from
@@ -274,7 +288,7 @@ def test_restore_list_rebuilds_the_very_same_list(rng, dimension, precision, dev
     other = make()  # the list of the moved positions: same pairs (the skin), another order
     other.build(arr(x1, T.vec3))
     other.build_list(arr(x1, T.vec3), arr(h, T.Real), hmax)
-    rows = lambda gg: {int(i): list(gg.nbr.numpy()[: gg.counts()[t], t]) for t, i in enumerate(gg.owner.numpy())}  # noqa: E731
+    rows = lambda gg: {int(i): list(gg.table()[: gg.counts()[t], t]) for t, i in enumerate(gg.owner.numpy())}  # noqa: E731
     a, b = rows(g), rows(other)
     common = lambda p, q: [j for j in p if j in q]  # noqa: E731
     assert any(common(a[i], b[i]) != common(b[i], a[i]) for i in a)  # the shared pairs, reordered

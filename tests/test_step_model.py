@@ -136,8 +136,8 @@ def test_gather_passes_with_lanes_per_row():
     so 4 entries x 2 warps x 8 lines = 64 passes per plane, 7 per particle for the 7 momentum
     planes; the index loads take one line per warp and entry (8 in all). Four lanes per row: a warp
     holds 8 rows, reads 32 consecutive particles in its one iteration, 4 lines; 8 warps x 4 = 32
-    passes per plane (3.5 per particle), and the index loads touch 4 lines per warp (one per entry
-    column)."""
+    passes per plane (3.5 per particle), and the index loads, laid out for the lanes
+    (sphwarp/neighbors.py: a thread's entries in its own column), one line per warp: 8 in all."""
     import numpy as np
 
     import gather_model
@@ -152,5 +152,5 @@ def test_gather_passes_with_lanes_per_row():
     one = gather_model.count_passes(nbr, count, owner, x, h, 2.0, 4)
     four = gather_model.count_passes(nbr, count, owner, x, h, 2.0, 4, lanes=4)
     assert one["momentum"]["planes"] == 7.0 and one["index"] == 8 / n
-    assert four["momentum"]["planes"] == 3.5 and four["index"] == 32 / n
+    assert four["momentum"]["planes"] == 3.5 and four["index"] == 8 / n
     assert four["velocity gradient"]["planes"] == 2 * 32 / n
