@@ -405,3 +405,29 @@ def test_hash_grid_skip_inside_cuda_graphs():
         runs[skip] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
     for k, ref in runs[False].items():
         np.testing.assert_array_equal(runs[True][k], ref, err_msg=k)
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
+@pytest.mark.parametrize("lanes", [4, 8])
+def test_run_with_lanes_per_row_matches_one_lane(monkeypatch, lanes):
+    """SPHWARP_LIST_LANES (kernels/lanes.py) on CUDA: the colliding blocks on their wall (list
+    kernels and mirror images) in float64, 40 steps in CUDA graphs, with ``lanes`` threads per
+    list row against one. The same pairs summed in
+    another order (partial sums of every lanes-th entry, then a butterfly), so the states agree
+    to round-off grown over 40 steps of a collision: 1e-9 of each field's largest magnitude
+    (float64; the reorder test's 1e-9 for the same kind of change, tests/test_reorder.py)."""
+    import tomllib
+
+    data = tomllib.loads(COLLIDE)
+    data["simulation"]["precision"] = "float64"
+    runs = {}
+    for n_lanes in (1, lanes):
+        monkeypatch.setenv("SPHWARP_LIST_LANES", str(n_lanes))
+        sim = Simulation.from_dict(data, device="cuda:0")
+        assert sim.stepper.lanes == n_lanes and sim.stepper.grid.capacity % n_lanes == 0
+        sim.step(40)
+        runs[n_lanes] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
+    for k, ref in runs[1].items():
+        scale = np.abs(ref).max()
+        np.testing.assert_allclose(runs[lanes][k], ref, rtol=0.0, atol=1e-9 * scale, err_msg=k)
+    assert np.abs(runs[1]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
