@@ -35,6 +35,27 @@ SNAPSHOT_FIELDS = ["density", "pressure", "velocity", "internal_energy", "sound_
                    "mass", "material_id", "body_id", "deviatoric_stress", "damage", "plastic_strain", "active_flaws"]
 
 
+
+def _instantiate(graph) -> None:
+    """Instantiate a captured CUDA graph now rather than at its first launch (Warp does it
+    lazily), so that a graph the driver rejects raises here, where the caller can recapture
+    another way, not in the middle of a run. Uses Warp's own call (1.19); a no-op where that
+    is not available."""
+    import ctypes
+
+    from warp._src.context import runtime
+
+    if getattr(graph, "graph_exec", 1) is not None or getattr(graph, "graph", None) is None:
+        return
+    create = getattr(getattr(runtime, "core", None), "wp_cuda_graph_create_exec", None)
+    if create is None:
+        return
+    exec_ = ctypes.c_void_p()
+    stream = graph.device.stream
+    if not create(graph.device.context, stream.cuda_stream, graph.graph, ctypes.byref(exec_)):
+        raise RuntimeError(f"CUDA graph instantiation failed: {runtime.get_error_string()}")
+    graph.graph_exec = exec_
+
 class SimulationError(RuntimeError):
     """A run that cannot go on (unstable, NaN); the message says why and where.
 
@@ -334,6 +355,7 @@ class Simulation:
         with wp.ScopedCapture(device=self.device) as capture:
             self.stepper.step(a, b, self.clock)
             self.stepper.step(b, a, self.clock)
+        _instantiate(capture.graph)
         return capture.graph
 
     def invalidate_cuda_graphs(self) -> None:

@@ -180,10 +180,13 @@ class Stepper:
                 raise RuntimeError(f"packed neighbour data at {buf.ptr:#x} is not 16-byte aligned (kernels/gather.py)")
         # With a Verlet list, no summation density and no boundary planes, the loops read the hash
         # grid only on the evaluations that rebuild the list or have an overflowing row, so the
-        # grid is built only then (wp.capture_if: a conditional node of the CUDA graph, which needs
-        # CUDA 12.4; SPHWARP_SKIP_GRID=0 builds it at every evaluation).
-        self.skip_grid = (config.density != "summation" and not has_planes
-                          and os.environ.get("SPHWARP_SKIP_GRID", "1") != "0"
+        # grid is built only then (wp.capture_if). On the CPU that is the default (SPHWARP_SKIP_GRID=0
+        # builds it at every evaluation). On CUDA it is a conditional node of the step's graph, and on
+        # the H100 with Warp 1.19 and driver 580 (CUDA 13.0) the graph with the grid build in such a node
+        # fails to instantiate ("invalid argument"), so there it is opt-in (SPHWARP_SKIP_GRID=1;
+        # Simulation falls back to building always if the graph fails); a grid build costs 0.13 ms at 1e6.
+        wanted = os.environ.get("SPHWARP_SKIP_GRID", "0" if cuda else "1") != "0"
+        self.skip_grid = (config.density != "summation" and not has_planes and wanted
                           and (not cuda or wp.is_conditional_graph_supported()))
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)

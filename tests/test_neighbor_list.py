@@ -389,9 +389,13 @@ def test_hash_grid_built_only_when_the_list_needs_it():
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
 def test_hash_grid_skip_inside_cuda_graphs():
     """The grid build under wp.capture_if, captured in the step-pair CUDA graph (a conditional
-    node): the colliding blocks without their wall, skin 0.2, 40 steps in graphs, give the same
-    bits with the skip as building the grid at every evaluation, and the capture kept the skip."""
+    node; opt-in on CUDA, SPHWARP_SKIP_GRID=1): the colliding blocks without their wall, skin 0.2,
+    40 steps in graphs, give the same bits with the skip as building the grid at every
+    evaluation. Where the driver rejects the graph (the H100 with driver 580 and Warp 1.19
+    does, at instantiation), the run recaptures without the skip, says so in a warning, and
+    gives the same bits too."""
     import tomllib
+    import warnings
 
     data = tomllib.loads(COLLIDE)
     data.pop("boundaries")
@@ -400,8 +404,11 @@ def test_hash_grid_skip_inside_cuda_graphs():
     for skip in (True, False):
         sim = Simulation.from_dict(data, device="cuda:0")
         sim.stepper.skip_grid = skip
-        sim.step(40)
-        assert sim.stepper.skip_grid == skip  # no fallback to building always
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sim.step(40)
+        fell_back = any("conditional grid build failed" in str(w.message) for w in caught)
+        assert sim.stepper.skip_grid == (skip and not fell_back)
         runs[skip] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
     for k, ref in runs[False].items():
         np.testing.assert_array_equal(runs[True][k], ref, err_msg=k)
