@@ -116,7 +116,7 @@ def build(precision: str) -> SimpleNamespace:
 
 @functools.cache
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None,
-                     lanes: int = 1) -> SimpleNamespace:
+                     lanes: int = 1, fast_math: bool = False) -> SimpleNamespace:
     """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
@@ -125,7 +125,8 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     images and finishes. Without ``images`` (no code for them: fewer registers), the first two
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
     ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``);
-    ``lanes`` (CUDA only) is its threads per list row (kernels/lanes.py, ``pair_kernels``).
+    ``lanes`` (CUDA only) is its threads per list row (kernels/lanes.py, ``pair_kernels``);
+    ``fast_math`` as in ``pair_kernels``.
 
     Outputs: L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
     with ``corrected``, B_i = M_i^-1 is written to ``correction`` (for the momentum equation)."""
@@ -141,7 +142,10 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {lanes_kernels.MAX_LANES}")
     _, _, _, lane_sum33 = lanes_kernels.build(precision)
     LANES = int(lanes)
-    M = f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
+    M = (f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
+         + ("fm" if fast_math else ""))
+    if fast_math:  # CUDA only: approximate division and square root (pair_kernels)
+        wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
     FINISH = not images
 

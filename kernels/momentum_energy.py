@@ -173,7 +173,7 @@ PACKED_ROW = {True: 7, False: 6}
 
 @functools.cache
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True,
-                 max_registers: int | None = None, lanes: int = 1) -> SimpleNamespace:
+                 max_registers: int | None = None, lanes: int = 1, fast_math: bool = False) -> SimpleNamespace:
     """The momentum-energy pair loop as kernels with one signature, launched in order
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
@@ -203,7 +203,9 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     terms, lets more warps share a multiprocessor. ``max_registers`` caps the list kernel's
     registers per thread on CUDA (``__maxnreg__``; spills go to local memory). ``lanes`` (CUDA only,
 a power of two) is the number of threads per list row of the list kernel, launched with
-``lanes`` x n threads (``sequence`` gives each kernel's factor; kernels/lanes.py)."""
+``lanes`` x n threads (``sequence`` gives each kernel's factor; kernels/lanes.py). ``fast_math``
+compiles the module for CUDA with approximate float32 division, square root and transcendentals
+(a few ulps; the CPU build is unaffected)."""
     if not lanes_kernels.valid(lanes):
         raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {lanes_kernels.MAX_LANES}")
     T = real_types(precision)
@@ -218,7 +220,9 @@ a power of two) is the number of threads per list row of the list kernel, launch
     lane_sum, lane_max, lane_sum3, _ = lanes_kernels.build(precision)
     LANES = int(lanes)
     M = (f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
-         + (f"l{LANES}" if LANES > 1 else ""))
+         + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else ""))
+    if fast_math:  # CUDA: approximate division, square root and transcendentals (NVRTC --use_fast_math)
+        wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
     ART, HG, FINISH = bool(art), bool(hourglass), not images
     ROW = PACKED_ROW[ART]

@@ -93,17 +93,20 @@ def cuda_tuning() -> dict:
     ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256), ``SPHWARP_PAIR_MAX_REGISTERS`` and
     ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
     list kernels; default: the compiler's choice), ``SPHWARP_LIST_LANES`` (threads per list row of
-    both list kernels, a power of two up to 32, kernels/lanes.py; default 1)."""
+    both list kernels, a power of two up to 32, kernels/lanes.py; default 1),
+    ``SPHWARP_FAST_MATH`` (1: the pair kernels compiled with approximate float32 division and
+    square root; default 0)."""
     out = {}
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
-                      ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES")):
+                      ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES"),
+                      ("fast_math", "SPHWARP_FAST_MATH")):
         value = os.environ.get(name, "").strip()
         if value:
             try:
                 out[key] = int(value)
             except ValueError:
                 raise ValueError(f"environment variable {name}={value!r}: not an integer") from None
-            if out[key] <= 0:
+            if out[key] <= 0 and key != "fast_math":
                 raise ValueError(f"environment variable {name}={value!r}: must be positive")
     if "lanes" in out and not lanes_kernels.valid(out["lanes"]):
         raise ValueError(f"environment variable SPHWARP_LIST_LANES={out['lanes']}: must be 1, 2, 4, 8, 16 or 32")
@@ -135,10 +138,11 @@ class Stepper:
         self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
         self.k_pairs = momentum_kernels.pair_kernels(
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
-            images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=self.lanes)
+            images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=self.lanes,
+            fast_math=bool(tuning.get("fast_math", 0)))
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
-                                                           lanes=self.lanes)
+                                                           lanes=self.lanes, fast_math=bool(tuning.get("fast_math", 0)))
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()
