@@ -139,12 +139,17 @@ def build(precision: str) -> SimpleNamespace:
         i = wp.tid()
         d = x[i] - x_ref[i]
         grow = Real(SUPPORT) * wp.max(h[i] - h_ref[i], Real(0.0))
+        # An atomic only where the value may widen the bound read so far: a million threads' atomics
+        # on the same seven words serialise (0.18 ms at 1e6 on an H100), and most particles lie
+        # inside the box. A stale read costs only a needless atomic; the result is the same.
         for k in range(3):
-            wp.atomic_min(motion, k, d[k])
-            wp.atomic_max(motion, 3 + k, d[k])
-        if grow > Real(0.0):
+            if d[k] < motion[k]:
+                wp.atomic_min(motion, k, d[k])
+            if d[k] > motion[3 + k]:
+                wp.atomic_max(motion, 3 + k, d[k])
+        if grow > motion[6]:
             wp.atomic_max(motion, 6, grow)
-        if Real(2.0) * wp.length(d) + grow > skin:
+        if Real(2.0) * wp.length(d) + grow > skin and motion[7] == Real(0.0):
             motion[7] = Real(1.0)  # every writer stores the same value
 
     @wp.kernel(module=M)
