@@ -127,12 +127,13 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     from sphwarp.stepper import cuda_tuning
 
     for name in ("SPHWARP_PAIR_BLOCK_DIM", "SPHWARP_PAIR_MAX_REGISTERS", "SPHWARP_GRADIENT_MAX_REGISTERS",
-                 "SPHWARP_LIST_LANES"):
+                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH"):
         monkeypatch.delenv(name, raising=False)
     assert cuda_tuning() == {}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "4")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
-    assert cuda_tuning() == {"lanes": 4, "block_dim": 128}
+    monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
+    assert cuda_tuning() == {"lanes": 4, "block_dim": 128, "fast_math": 0}
     for value, match in (("3", "SPHWARP_LIST_LANES=3"), ("x", "not an integer"), ("64", "SPHWARP_LIST_LANES=64")):
         monkeypatch.setenv("SPHWARP_LIST_LANES", value)
         with pytest.raises(ValueError, match=match):
@@ -141,3 +142,30 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "48")
     with pytest.raises(ValueError, match="multiple of 32"):
         cuda_tuning()
+
+
+def test_fast_math_pair_kernels_use_approximate_division(tmp_path):
+    """SPHWARP_FAST_MATH (kernels/momentum_energy.py ``pair_kernels(fast_math=True)``): the CUDA
+    build of the list kernels has no IEEE-rounded float32 division or square root left (each a
+    multi-instruction sequence with a slow path), only their approximate forms; the default build
+    keeps the IEEE ones."""
+    import re
+
+    from sphwarp.kernels import density, momentum_energy
+
+    wp.init()
+    for fast in (False, True):
+        for kernel in (momentum_energy.pair_kernels("float32", art=True, hourglass=False, images=False,
+                                                    fast_math=fast).momentum_energy_list,
+                       density.gradient_kernels("float32", images=False, fast_math=fast).velocity_gradient_list):
+            ptx = wp.compile_aot_module(kernel.module, arch=90, module_dir=tmp_path / f"{kernel.key}{fast}",
+                                        use_ptx=True)[0]
+            text = ptx.read_text()
+            body = text[text.index(f".entry {kernel.key}"):]
+            body = body[:body.index("\n}\n")]
+            exact = len(re.findall(r"(div|sqrt)\.rn\.f32", body))
+            approx = len(re.findall(r"(div\.(approx|full)|sqrt\.approx)[.\w]*\.f32", body))
+            if fast:
+                assert exact == 0 and approx >= 3, (kernel.key, exact, approx)
+            else:
+                assert exact >= 3 and approx == 0, (kernel.key, exact, approx)
