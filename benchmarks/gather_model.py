@@ -21,6 +21,11 @@ neighbour is within 2 h_ij), for:
 - ``planes``: the same vectors stored plane by plane, vector k of particle j at k n + j (60beee2;
   since then 7 planes, not 8: R's upper triangle).
 
+``--lanes 1,2,4,8`` counts the same loops with several threads per row (kernels/lanes.py: lane l
+of a row reads its entries l, l + lanes, ...; a warp holds 32 / lanes rows). On the H100 the loops
+with planes and 4 lanes took 2.5x this count's time (benchmarks/RESULTS.md): past the packed
+gathers, instruction issue and latency bound them, not these passes.
+
 Orders: ``run`` is the lattice order the scenario makes (the benchmark's order up to 9c0d2a7;
 the list's rows follow the grid's cells), ``cell`` is after a reorder by cell
 (``Simulation.reorder``: at the start of a run and every ``sph.reorder_interval`` steps). The time at 1e6 assumes one
