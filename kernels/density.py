@@ -138,10 +138,8 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
     Plane = B.Plane
-    if not lanes_kernels.valid(lanes):
-        raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {lanes_kernels.MAX_LANES}")
     _, _, _, lane_sum33 = lanes_kernels.build(precision)
-    LANES = int(lanes)
+    LANES = lanes_kernels.require(lanes)
     M = (f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
          + ("fm" if fast_math else ""))
     if fast_math:  # CUDA only: approximate division and square root (pair_kernels)

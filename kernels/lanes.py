@@ -20,7 +20,8 @@ threads one after the other and cannot exchange registers: there ``lanes`` is 1 
 functions are not called (the kernels test ``lanes`` with ``wp.static``).
 
 The summation order differs from one lane's: results agree with ``lanes = 1`` to rounding, not
-bit for bit (benchmarks/bench_kernels.py reports the difference; tests/test_cuda_kernels.py checks it).
+bit for bit (benchmarks/bench_kernels.py reports the difference; on CUDA
+tests/test_kernels_bruteforce.py and tests/test_neighbor_list.py check it).
 """
 
 import functools
@@ -68,6 +69,13 @@ _MAX = """
 def valid(lanes: int) -> bool:
     """Whether ``lanes`` threads per row is a supported setting (a power of two up to 32)."""
     return isinstance(lanes, int) and 1 <= lanes <= MAX_LANES and lanes & (lanes - 1) == 0
+
+
+def require(lanes: int) -> int:
+    """``lanes`` if it is a supported setting, else a ValueError saying what is."""
+    if not valid(lanes):
+        raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {MAX_LANES}")
+    return lanes
 
 
 @functools.cache

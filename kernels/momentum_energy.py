@@ -201,13 +201,11 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     (the default) is the general kernel; the stepper specialises on CUDA only, where the pair loop
     is bound by registers (benchmarks/RESULTS.md): one loop per kernel, and no code for absent
     terms, lets more warps share a multiprocessor. ``max_registers`` caps the list kernel's
-    registers per thread on CUDA (``__maxnreg__``; spills go to local memory). ``lanes`` (CUDA only,
-a power of two) is the number of threads per list row of the list kernel, launched with
-``lanes`` x n threads (``sequence`` gives each kernel's factor; kernels/lanes.py). ``fast_math``
-compiles the module for CUDA with approximate float32 division, square root and transcendentals
-(a few ulps; the CPU build is unaffected)."""
-    if not lanes_kernels.valid(lanes):
-        raise ValueError(f"lanes = {lanes!r}: must be a power of two from 1 to {lanes_kernels.MAX_LANES}")
+    registers per thread on CUDA (``__maxnreg__``; spills go to local memory). ``lanes`` (CUDA
+    only, a power of two) is the number of threads per list row of the list kernel, launched with
+    ``lanes`` x n threads (``sequence`` gives each kernel's factor; kernels/lanes.py).
+    ``fast_math`` compiles the module for CUDA with approximate float32 division, square root and
+    transcendentals (a few ulps; the CPU build is unaffected)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec4 = wp.types.vector(4, Real)
@@ -218,7 +216,7 @@ compiles the module for CUDA with approximate float32 division, square root and 
     load4 = gather.build(precision)
     Plane = B.Plane
     lane_sum, lane_max, lane_sum3, _ = lanes_kernels.build(precision)
-    LANES = int(lanes)
+    LANES = lanes_kernels.require(lanes)
     M = (f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
          + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else ""))
     if fast_math:  # CUDA: approximate division, square root and transcendentals (NVRTC --use_fast_math)

@@ -35,7 +35,6 @@ SNAPSHOT_FIELDS = ["density", "pressure", "velocity", "internal_energy", "sound_
                    "mass", "material_id", "body_id", "deviatoric_stress", "damage", "plastic_strain", "active_flaws"]
 
 
-
 def _instantiate(graph) -> None:
     """Instantiate a captured CUDA graph now rather than at its first launch (Warp does it
     lazily), so that a graph the driver rejects raises here, where the caller can recapture
@@ -55,6 +54,7 @@ def _instantiate(graph) -> None:
     if not create(graph.device.context, stream.cuda_stream, graph.graph, ctypes.byref(exec_)):
         raise RuntimeError(f"CUDA graph instantiation failed: {runtime.get_error_string()}")
     graph.graph_exec = exec_
+
 
 class SimulationError(RuntimeError):
     """A run that cannot go on (unstable, NaN); the message says why and where.

@@ -136,13 +136,14 @@ class Stepper:
         tuning = cuda_tuning() if cuda else {}
         self.pair_block_dim = tuning.get("block_dim", 256)
         self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
+        fast_math = bool(tuning.get("fast_math", 0))
         self.k_pairs = momentum_kernels.pair_kernels(
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=bool(tuning.get("fast_math", 0)))
+            fast_math=fast_math)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
-                                                           lanes=self.lanes, fast_math=bool(tuning.get("fast_math", 0)))
+                                                           lanes=self.lanes, fast_math=fast_math)
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()
