@@ -2,6 +2,9 @@
 
     python benchmarks/cubin_info.py FILE.cubin [...]
     python benchmarks/cubin_info.py --build [--arch 90]   # the pair loops, compiled here by NVRTC
+    python benchmarks/cubin_info.py --loops [--lanes 4 --fast-math --static-kernel]
+        # SASS instructions per loop of the two list kernels (needs cuobjdump and nvdisasm on
+        # PATH: pip wheels nvidia-cuda-cuobjdump and nvidia-cuda-nvdisasm)
 
 A cubin is an ELF file; its ``.nv.info`` section holds, per kernel symbol, attributes such as
 EIATTR_REGCOUNT (0x2f) and EIATTR_FRAME_SIZE (0x11), the bytes of local memory per thread that
@@ -107,16 +110,79 @@ def pair_loop_builds(precision: str, max_registers: int | None = None) -> list[t
     return builds
 
 
+def sass_loops(module, kernel: str, arch: int = 90) -> list[dict]:
+    """The loops of ``kernel`` (its Python name) in the SASS of ``module``: each backward branch's
+    span, innermost (shortest) first, with its static instruction count and the counts of the
+    most frequent opcodes. The innermost loop of a list kernel is its walk over one row's
+    entries: its length is the instructions issued per listed neighbour (less what branches skip)."""
+    import re
+    import subprocess
+
+    import warp as wp
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cubin = wp.compile_aot_module(module, arch=arch, module_dir=tmp, use_ptx=False)[-1]
+        sass = subprocess.run(["cuobjdump", "-sass", str(cubin)], capture_output=True, text=True, check=True).stdout
+    functions = [f for f in sass.split("Function : ")[1:]
+                 if f.split()[0].endswith("_cuda_kernel_forward") and f"__locals__{kernel}_" in f.split()[0]]
+    if len(functions) != 1:
+        raise ValueError(f"{kernel}: {len(functions)} forward kernels of that name in the SASS")
+    code = [(int(a, 16), t) for a, t in re.findall(r"/\*([0-9a-f]{4,})\*/\s+([^;]*?)\s*;", functions[0])]
+    loops = []
+    for address, text in code:
+        m = re.search(r"\bBRA\s+0x([0-9a-f]+)", text)
+        if m and int(m.group(1), 16) < address:
+            body = [t for a, t in code if int(m.group(1), 16) <= a <= address]
+            ops: dict[str, int] = {}
+            for t in body:
+                op = re.sub(r"^@!?U?P\w+\s+", "", t).split()[0].split(".")[0]
+                ops[op] = ops.get(op, 0) + 1
+            loops.append({"start": int(m.group(1), 16), "end": address, "instructions": len(body),
+                          "loads": ops.get("LDG", 0), "atomics": ops.get("ATOMG", 0) + ops.get("SHFL", 0),
+                          "opcodes": dict(sorted(ops.items(), key=lambda kv: -kv[1])[:8])})
+    return sorted(loops, key=lambda lp: lp["end"] - lp["start"])
+
+
+def neighbour_loop(module, kernel: str, arch: int = 90) -> dict:
+    """The loop over a row's listed neighbours: the innermost loop that gathers (two or more
+    global loads) and holds no atomic or shuffle (those are the CAS loop of a float atomic and the
+    lanes' reduction)."""
+    for lp in sass_loops(module, kernel, arch):
+        if lp["loads"] >= 2 and lp["atomics"] == 0:
+            return lp
+    raise ValueError(f"{kernel}: no neighbour loop found")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("cubins", nargs="*")
     p.add_argument("--build", action="store_true", help="compile sphwarp's pair loops here and report them")
     p.add_argument("--arch", type=int, default=90)
     p.add_argument("--precisions", default="float32,float64")
+    p.add_argument("--loops", action="store_true",
+                   help="SASS instructions per loop of the list kernels (the 3D bullet's terms)")
+    p.add_argument("--lanes", type=int, default=1)
+    p.add_argument("--fast-math", action="store_true")
+    p.add_argument("--static-kernel", action="store_true", help="cubic spline, 3D, fixed at compile time")
     args = p.parse_args(argv)
     for path in args.cubins:
         for name, r in sorted(kernel_resources(path).items()):
             print(f"{name}: {r}")
+    if args.loops:
+        import warp as wp
+
+        from sphwarp.kernels import density, momentum_energy
+
+        wp.init()
+        kw = dict(lanes=args.lanes, fast_math=args.fast_math)
+        if args.static_kernel:
+            kw.update(kernel_type=0, dimension=3)
+        for precision in args.precisions.split(","):
+            for name, ns in (("momentum_energy_list", momentum_energy.pair_kernels(
+                    precision, art=True, hourglass=False, images=False, **kw)),
+                             ("velocity_gradient_list", density.gradient_kernels(precision, images=False, **kw))):
+                lp = neighbour_loop(getattr(ns, name).module, name, args.arch)
+                print(f"{precision} {name} {kw}: neighbour loop {lp['instructions']} instructions; {lp['opcodes']}")
     if args.build:
         import warp as wp
 

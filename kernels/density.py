@@ -31,13 +31,15 @@ from .types import module_name, real_types
 
 
 @functools.cache
-def build(precision: str) -> SimpleNamespace:
+def build(precision: str, kernel_type: int | None = None, dimension: int | None = None) -> SimpleNamespace:
+    """The density kernels and the gradient loops' functions; with ``kernel_type`` and
+    ``dimension``, the SPH kernel in them is specialised to those (kernels/sph_kernel.py)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
-    K = sph_kernel.build(precision)
+    K = sph_kernel.build(precision, kernel_type, dimension)
     B = boundary.build(precision)
     Plane = B.Plane
-    M = module_name("density", precision)
+    M = module_name("density", precision) + ("" if kernel_type is None else f".k{kernel_type}d{dimension}")
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
 
     @wp.kernel(module=M)
@@ -71,15 +73,12 @@ def build(precision: str) -> SimpleNamespace:
         (m_j/rho_j) (x_i - x_j) (x) grad_i W_ij (the negative of its moment-matrix term); zero
         outside the pair's support 2 h_ij and for a coincident pair. Both neighbour loops (the
         stored list, which also holds pairs within the skin, and the grid scan) call this."""
-        r = wp.length(rij)
-        dL = mat33()
-        dM = mat33()
-        if r < Real(SUPPORT) * hij and r > Real(0.0):
-            gw = K.kernel_gradient(rij, r, hij, p)
-            dL = vol * wp.outer(vji, gw)
-            if corrected != 0:
-                dM = vol * wp.outer(rij, gw)
-        return dL, dM
+        # grad W vanishes beyond the support and at r_ij = 0 by itself (kernels/sph_kernel.py), so
+        # no test here: every lane of a warp runs the same instructions. V_j grad W is formed
+        # once (3 products, not 9 per sum); dM is formed whether or not it is used (``corrected``
+        # is uniform, and a branch costs the moves that merge its result).
+        gw = vol * K.kernel_gradient(rij, wp.length(rij), hij, p)
+        return wp.outer(vji, gw), wp.outer(rij, gw)
 
     @wp.kernel(module=M)
     def adapt_smoothing_length(mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), p: SPHParams,
@@ -116,7 +115,8 @@ def build(precision: str) -> SimpleNamespace:
 
 @functools.cache
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None,
-                     lanes: int = 1, fast_math: bool = False) -> SimpleNamespace:
+                     lanes: int = 1, fast_math: bool = False, kernel_type: int | None = None,
+                     dimension: int | None = None) -> SimpleNamespace:
     """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
@@ -126,7 +126,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
     ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``);
     ``lanes`` (CUDA only) is its threads per list row (kernels/lanes.py, ``pair_kernels``);
-    ``fast_math`` as in ``pair_kernels``.
+    ``fast_math``, ``kernel_type`` and ``dimension`` as in ``pair_kernels``.
 
     Outputs: L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
     with ``corrected``, B_i = M_i^-1 is written to ``correction`` (for the momentum equation)."""
@@ -134,14 +134,14 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     Real, vec3, mat33, SPHParams = T.Real, T.vec3, T.mat33, T.SPHParams
     vec4 = wp.types.vector(4, Real)
     B = boundary.build(precision)
-    D = build(precision)
+    D = build(precision, kernel_type, dimension)
     load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
     Plane = B.Plane
     _, _, _, lane_sum33 = lanes_kernels.build(precision)
     LANES = lanes_kernels.require(lanes)
     M = (f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
-         + ("fm" if fast_math else ""))
+         + ("fm" if fast_math else "") + ("" if kernel_type is None else f"k{kernel_type}d{dimension}"))
     if fast_math:  # CUDA only: approximate division and square root (pair_kernels)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT

@@ -103,10 +103,9 @@ def build(precision: str) -> SimpleNamespace:
     @wp.func(module=M)
     def artificial_viscosity(vij: vec3, rij: vec3, r: Real, hij: Real, cbar: Real, rhobar: Real,
                              p: SPHParams) -> vec2:
-        """(Pi_ij in m^5/(kg s^2), |mu_ij| in m/s)."""
-        vr = wp.dot(vij, rij)
-        if vr >= Real(0.0):
-            return vec2(Real(0.0), Real(0.0))
+        """(Pi_ij in m^5/(kg s^2), |mu_ij| in m/s); zero for receding pairs (v_ij . r_ij >= 0),
+        without a branch (mu = 0 gives Pi = 0)."""
+        vr = wp.min(wp.dot(vij, rij), Real(0.0))
         mu = hij * vr / (r * r + p.av_eta2 * hij * hij)
         pi = (-p.av_alpha * cbar * mu + p.av_beta * mu * mu) / rhobar
         return vec2(pi, -mu)
@@ -173,7 +172,8 @@ PACKED_ROW = {True: 7, False: 6}
 
 @functools.cache
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True,
-                 max_registers: int | None = None, lanes: int = 1, fast_math: bool = False) -> SimpleNamespace:
+                 max_registers: int | None = None, lanes: int = 1, fast_math: bool = False,
+                 kernel_type: int | None = None, dimension: int | None = None) -> SimpleNamespace:
     """The momentum-energy pair loop as kernels with one signature, launched in order
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
@@ -205,11 +205,13 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     only, a power of two) is the number of threads per list row of the list kernel, launched with
     ``lanes`` x n threads (``sequence`` gives each kernel's factor; kernels/lanes.py).
     ``fast_math`` compiles the module for CUDA with approximate float32 division, square root and
-    transcendentals (a few ulps; the CPU build is unaffected)."""
+    transcendentals (a few ulps; the CPU build is unaffected). ``kernel_type`` and ``dimension``
+    (both or neither) fix the SPH kernel at compile time (kernels/sph_kernel.py; the SPHParams
+    fields are then ignored by the pair arithmetic)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec4 = wp.types.vector(4, Real)
-    K = sph_kernel.build(precision)
+    K = sph_kernel.build(precision, kernel_type, dimension)
     B = boundary.build(precision)
     E = build(precision)
     NL = neighbor_list.build(precision)
@@ -218,7 +220,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     lane_sum, lane_max, lane_sum3, _ = lanes_kernels.build(precision)
     LANES = lanes_kernels.require(lanes)
     M = (f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}r{max_registers or 0}"
-         + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else ""))
+         + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else "")
+         + ("" if kernel_type is None else f"k{kernel_type}d{dimension}"))
     if fast_math:  # CUDA: approximate division, square root and transcendentals (NVRTC --use_fast_math)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
@@ -247,24 +250,19 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 fc -= (hg * cbar * hij / rhobar * (-wp.dot(gw, rij) / (r * r))) * (vij - lbar @ rij)
         if wp.static(ART):
             if use_art != 0:
-                rsum = ri + rj
-                # R is negative semi-definite: R_i + R_j = 0 iff its trace is 0 (no tension)
-                if wp.trace(rsum) != Real(0.0):
-                    f = K.kernel_w(r, hij, p) / K.kernel_w(spacing_ij, hij, p)
-                    fn = Real(0.0)
-                    if art_n == Real(4.0):
-                        f2 = f * f
-                        fn = f2 * f2
-                    else:
-                        fn = wp.pow(f, art_n)
-                    fc += (fn - offset_ij) * (rsum @ gw)
+                # R_i + R_j = 0 (no tension at either) adds 0: evaluated regardless, no branch
+                f = K.kernel_w(r, hij, p) / K.kernel_w(spacing_ij, hij, p)
+                fn = Real(0.0)
+                if art_n == Real(4.0):
+                    f2 = f * f
+                    fn = f2 * f2
+                else:
+                    fn = wp.pow(f, art_n)
+                fc += (fn - offset_ij) * ((ri + rj) @ gw)
         tig = ti @ gw
         fs = tig + tj @ gw
-        de = Real(0.0)
-        if corrected != 0:
-            de = -wp.dot(vij, tig) - Real(0.5) * wp.dot(vij, fc)
-        else:
-            de = -Real(0.5) * wp.dot(vij, fs + fc)
+        de = wp.where(corrected != 0, -wp.dot(vij, tig) - Real(0.5) * wp.dot(vij, fc),
+                      -Real(0.5) * wp.dot(vij, fs + fc))
         return fs + fc, de, av[1]
 
     @wp.func(module=M)
@@ -273,19 +271,14 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                           tj: mat33, rj: mat33, lj: mat33, use_art_stress: int, art_n: Real, corrected: int,
                           hg: Real, p: SPHParams):
         """m_j times the pair terms of a neighbour within the support, and |mu_ij| (both loops)."""
-        r_j = mat33()
-        sp_ij = Real(0.0)
-        of_ij = Real(0.0)
-        if wp.static(ART):
-            if use_art_stress != 0:
-                r_j = rj
-                sp_ij = Real(0.5) * (spi + spj)
-                of_ij = Real(0.5) * (ofi + ofj)
+        # (used only with use_art_stress; R_j is zero without it, packed so)
+        sp_ij = Real(0.5) * (spi + spj)
+        of_ij = Real(0.5) * (ofi + ofj)
         lbar = mat33()
         if wp.static(HG):
             if hg > Real(0.0):
                 lbar = Real(0.5) * (li + lj)
-        force, de_j, mu = pair_terms(rij, hij, vi - vj, ti, tj, ri, r_j, use_art_stress, sp_ij, of_ij, art_n,
+        force, de_j, mu = pair_terms(rij, hij, vi - vj, ti, tj, ri, rj, use_art_stress, sp_ij, of_ij, art_n,
                                      corrected, ci, cj, rhoi, rhoj, hg, lbar, p)
         return mj * force, mj * de_j, mu
 

@@ -14,8 +14,17 @@ thing (support radius 2h) whichever kernel a run picks.
   (sigma given for H^d; divided by H^d = 2^d h^d below.)
 
 The kernel and the dimension are fields of ``SPHParams``: one value for the whole run, so the
-branch is uniform across threads and costs nothing measurable, while each precision compiles
-once instead of once per (kernel, dimension) pair.
+branch is uniform across threads, and each precision compiles once instead of once per
+(kernel, dimension) pair. ``build(precision, kernel_type, dimension)`` instead fixes both at
+compile time (a module of its own per pair): the compiler folds the switches away and what is left
+of W and dW/dr is a polynomial in q. The CUDA pair loops use it (kernels/momentum_energy.py,
+``pair_kernels``), where the velocity-gradient loop is bound by instruction issue
+(benchmarks/RESULTS.md); the CPU keeps the general build.
+
+Both builds divide once per evaluation, 1/h, the rest multiplications: W = sigma_d (1/h)^d f(q),
+dW/dr = sigma_d (1/h)^(d+1) f'(q), grad W = sigma_d (1/h)^(d+2) (f'(q)/q) r_ij with q = r (1/h),
+where f'(q)/q is a polynomial for the Wendland kernels (the cubic spline's outer piece divides
+by q).
 """
 
 import functools
@@ -37,10 +46,19 @@ SUPPORT = 2.0  # support radius in units of h
 
 
 @functools.cache
-def build(precision: str) -> SimpleNamespace:
+def build(precision: str, kernel_type: int | None = None, dimension: int | None = None) -> SimpleNamespace:
+    """The kernel functions; with ``kernel_type`` (0 cubic spline, 1 Wendland C2, 2 Wendland C4:
+    ``KERNEL_TYPES``) and ``dimension`` (1, 2, 3) given, specialised to them at compile time
+    (``SPHParams``' fields of the same names are then ignored). Give both or neither."""
     T = real_types(precision)
     Real, SPHParams = T.Real, T.SPHParams
-    M = module_name("sph_kernel", precision)
+    if (kernel_type is None) != (dimension is None):
+        raise ValueError("sph_kernel.build: give both kernel_type and dimension, or neither")
+    if kernel_type is not None and (kernel_type not in KERNEL_TYPES.values() or dimension not in (1, 2, 3)):
+        raise ValueError(f"sph_kernel.build: no kernel type {kernel_type} in dimension {dimension}")
+    STATIC = kernel_type is not None
+    KT, DIM = (kernel_type, dimension) if STATIC else (0, 0)
+    M = module_name("sph_kernel", precision) + (f".k{KT}d{DIM}" if STATIC else "")
     # Captured constants must be plain Python floats, converted to Real inside the functions:
     # a captured wp.float64 value is emitted as a float32 constant.
     c1, c2, c3 = (NORMALISATION["cubic_spline"][d] for d in (1, 2, 3))
@@ -48,7 +66,21 @@ def build(precision: str) -> SimpleNamespace:
     w41, w42, w43 = (NORMALISATION["wendland_c4"][d] for d in (1, 2, 3))
     # Even constant expressions must be folded here: inside a kernel `35.0 / 3.0` is evaluated
     # in float32 (untyped literals are float32), which cost float64 W a 3.5e-9 relative error.
-    c35_3, c56_3 = 35.0 / 3.0, 56.0 / 3.0
+    c35_3, c56_3, c14_3 = 35.0 / 3.0, 56.0 / 3.0, 14.0 / 3.0
+
+    @wp.func(module=M)
+    def kind(p: SPHParams) -> int:
+        """The kernel type: a compile-time constant in a specialised build."""
+        if wp.static(STATIC):
+            return wp.static(KT)
+        return p.kernel_type
+
+    @wp.func(module=M)
+    def dim(p: SPHParams) -> int:
+        """The dimension: a compile-time constant in a specialised build."""
+        if wp.static(STATIC):
+            return wp.static(DIM)
+        return p.dimension
 
     @wp.func(module=M)
     def h_power(h: Real, dimension: int) -> Real:
@@ -121,23 +153,52 @@ def build(precision: str) -> SimpleNamespace:
         return Real(0.5) * (-Real(c56_3) * u * (Real(1.0) + Real(5.0) * u) * a * a * a * a * a)
 
     @wp.func(module=M)
+    def shape_derivative_over_q(q: Real, kernel_type: int, dimension: int) -> Real:
+        """f'(q)/q, finite at q = 0: a polynomial for the Wendland kernels (f' has a factor u = q/2),
+        so grad W = sigma_d / h^(d+2) f'(q)/q r_ij needs no division by r."""
+        if q >= Real(2.0):
+            return Real(0.0)
+        if kernel_type == 0:
+            if q < Real(1.0):
+                return -Real(3.0) + Real(2.25) * q
+            t = Real(2.0) - q
+            return -Real(0.75) * t * t / q
+        a = Real(1.0) - Real(0.5) * q
+        if kernel_type == 1:
+            if dimension == 1:
+                return -Real(3.0) * a * a
+            return -Real(5.0) * a * a * a
+        if dimension == 1:
+            return -Real(3.5) * (Real(1.0) + Real(2.0) * q) * a * a * a * a
+        return -Real(c14_3) * (Real(1.0) + Real(2.5) * q) * a * a * a * a * a
+
+    @wp.func(module=M)
     def kernel_w(r: Real, h: Real, p: SPHParams) -> Real:
         """W(r, h) in 1/m^d."""
-        return normalisation(p.kernel_type, p.dimension) / h_power(h, p.dimension) * shape(
-            r / h, p.kernel_type, p.dimension)
+        kt = kind(p)
+        d = dim(p)
+        inv_h = Real(1.0) / h
+        return normalisation(kt, d) * h_power(inv_h, d) * shape(r * inv_h, kt, d)
 
     @wp.func(module=M)
     def kernel_dwdr(r: Real, h: Real, p: SPHParams) -> Real:
         """dW/dr in 1/m^(d+1)."""
-        return normalisation(p.kernel_type, p.dimension) / (h_power(h, p.dimension) * h) * shape_derivative(
-            r / h, p.kernel_type, p.dimension)
+        kt = kind(p)
+        d = dim(p)
+        inv_h = Real(1.0) / h
+        return normalisation(kt, d) * (h_power(inv_h, d) * inv_h) * shape_derivative(r * inv_h, kt, d)
 
     @wp.func(module=M)
     def kernel_gradient(rij: T.vec3, r: Real, h: Real, p: SPHParams) -> T.vec3:
-        """grad_i W(|x_i - x_j|, h) = dW/dr r_ij / r, with r_ij = x_i - x_j; zero at r = 0."""
-        if r <= Real(0.0):
-            return T.vec3(Real(0.0), Real(0.0), Real(0.0))
-        return rij * (kernel_dwdr(r, h, p) / r)
+        """grad_i W(|x_i - x_j|, h) = dW/dr r_ij / r = sigma_d / h^(d+2) f'(q)/q r_ij, with
+        r_ij = x_i - x_j, q = r/h; zero at r = 0 (r_ij = 0, f'(q)/q finite)."""
+        kt = kind(p)
+        d = dim(p)
+        inv_h = Real(1.0) / h
+        # (r_ij / h) (sigma_d / h^(d+1) f'(q)/q): no factor beyond the range of dW/dr (h^-(d+2) of
+        # a 10 nm h would overflow float32)
+        return (rij * inv_h) * (normalisation(kt, d) * (h_power(inv_h, d) * inv_h) * shape_derivative_over_q(
+            r * inv_h, kt, d))
 
     @wp.kernel(module=M)
     def evaluate_kernel(r: wp.array(dtype=Real), h: Real, p: SPHParams,
@@ -148,8 +209,17 @@ def build(precision: str) -> SimpleNamespace:
         w[i] = kernel_w(r[i], h, p)
         dwdr[i] = kernel_dwdr(r[i], h, p)
 
+    @wp.kernel(module=M)
+    def evaluate_gradient(rij: wp.array(dtype=T.vec3), h: Real, p: SPHParams,
+                          # outputs
+                          grad: wp.array(dtype=T.vec3)):
+        """Tabulate grad_i W at given separations r_ij = x_i - x_j (for tests)."""
+        i = wp.tid()
+        grad[i] = kernel_gradient(rij[i], wp.length(rij[i]), h, p)
+
     return SimpleNamespace(kernel_w=kernel_w, kernel_dwdr=kernel_dwdr, kernel_gradient=kernel_gradient,
-                           evaluate_kernel=evaluate_kernel, h_power=h_power)
+                           evaluate_kernel=evaluate_kernel, evaluate_gradient=evaluate_gradient, h_power=h_power,
+                           module=M)
 
 
 def kernel_tag(name: str) -> int:

@@ -95,18 +95,20 @@ def cuda_tuning() -> dict:
     list kernels; default: the compiler's choice), ``SPHWARP_LIST_LANES`` (threads per list row of
     both list kernels, a power of two up to 32, kernels/lanes.py; default 1),
     ``SPHWARP_FAST_MATH`` (1: the pair kernels compiled with approximate float32 division and
-    square root; default 0)."""
+    square root; default 0), ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and
+    the dimension at run time, as on the CPU; default 1, fixed at compile time)."""
     out = {}
+    switches = ("fast_math", "static_kernel")
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
                       ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES"),
-                      ("fast_math", "SPHWARP_FAST_MATH")):
+                      ("fast_math", "SPHWARP_FAST_MATH"), ("static_kernel", "SPHWARP_STATIC_KERNEL")):
         value = os.environ.get(name, "").strip()
         if value:
             try:
                 out[key] = int(value)
             except ValueError:
                 raise ValueError(f"environment variable {name}={value!r}: not an integer") from None
-            if out[key] <= 0 and key != "fast_math":
+            if out[key] <= 0 and key not in switches:
                 raise ValueError(f"environment variable {name}={value!r}: must be positive")
     if "lanes" in out and not lanes_kernels.valid(out["lanes"]):
         raise ValueError(f"environment variable SPHWARP_LIST_LANES={out['lanes']}: must be 1, 2, 4, 8, 16 or 32")
@@ -129,21 +131,25 @@ class Stepper:
         self.k_density = density_kernels.build(precision)
         self.k_eos = eos_kernels.build(precision)
         # On CUDA the pair loops are specialised to the terms this run has (no code for the
-        # others: fewer registers, more warps per multiprocessor); on the CPU one general
-        # build serves every run, so each precision compiles once.
+        # others: fewer registers, more warps per multiprocessor) and to its SPH kernel and
+        # dimension (fewer instructions per pair); on the CPU one general build serves every
+        # run, so each precision compiles once.
         cuda = wp.get_device(self.device).is_cuda
         has_planes = model.planes.shape[0] > 0
         tuning = cuda_tuning() if cuda else {}
         self.pair_block_dim = tuning.get("block_dim", 256)
         self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
         fast_math = bool(tuning.get("fast_math", 0))
+        static = cuda and bool(tuning.get("static_kernel", 1))
+        static_kernel = (KERNEL_TYPES[config.kernel], config.dimension) if static else (None, None)
         self.k_pairs = momentum_kernels.pair_kernels(
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=fast_math)
+            fast_math=fast_math, kernel_type=static_kernel[0], dimension=static_kernel[1])
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
-                                                           lanes=self.lanes, fast_math=fast_math)
+                                                           lanes=self.lanes, fast_math=fast_math,
+                                                           kernel_type=static_kernel[0], dimension=static_kernel[1])
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()

@@ -127,13 +127,14 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     from sphwarp.stepper import cuda_tuning
 
     for name in ("SPHWARP_PAIR_BLOCK_DIM", "SPHWARP_PAIR_MAX_REGISTERS", "SPHWARP_GRADIENT_MAX_REGISTERS",
-                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH"):
+                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL"):
         monkeypatch.delenv(name, raising=False)
     assert cuda_tuning() == {}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "4")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
-    assert cuda_tuning() == {"lanes": 4, "block_dim": 128, "fast_math": 0}
+    monkeypatch.setenv("SPHWARP_STATIC_KERNEL", "0")
+    assert cuda_tuning() == {"lanes": 4, "block_dim": 128, "fast_math": 0, "static_kernel": 0}
     for value, match in (("3", "SPHWARP_LIST_LANES=3"), ("x", "not an integer"), ("64", "SPHWARP_LIST_LANES=64")):
         monkeypatch.setenv("SPHWARP_LIST_LANES", value)
         with pytest.raises(ValueError, match=match):
@@ -146,7 +147,7 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
 
 def test_fast_math_pair_kernels_use_approximate_division(tmp_path):
     """SPHWARP_FAST_MATH (kernels/momentum_energy.py ``pair_kernels(fast_math=True)``): the CUDA
-    build of the list kernels has no IEEE-rounded float32 division or square root left (each a
+    build of the list kernels has no IEEE-rounded float32 division, reciprocal or square root left (each a
     multi-instruction sequence with a slow path), only their approximate forms; the default build
     keeps the IEEE ones."""
     import re
@@ -163,9 +164,37 @@ def test_fast_math_pair_kernels_use_approximate_division(tmp_path):
             text = ptx.read_text()
             body = text[text.index(f".entry {kernel.key}"):]
             body = body[:body.index("\n}\n")]
-            exact = len(re.findall(r"(div|sqrt)\.rn\.f32", body))
+            exact = len(re.findall(r"(div|sqrt|rcp)\.rn\.f32", body))
+            # (an rcp.approx of a library routine, wp.pow's, is in both builds: not counted)
             approx = len(re.findall(r"(div\.(approx|full)|sqrt\.approx)[.\w]*\.f32", body))
             if fast:
                 assert exact == 0 and approx >= 3, (kernel.key, exact, approx)
             else:
                 assert exact >= 3 and approx == 0, (kernel.key, exact, approx)
+
+
+def test_static_kernel_build_has_fewer_instructions():
+    """kernels/sph_kernel.py ``build(precision, kernel_type, dimension)``: the list kernels with the
+    SPH kernel and the dimension fixed at compile time (the stepper's CUDA build) are smaller than
+    those reading them at run time, with no more registers; sizes from the sm_90 cubin (float32,
+    the 3D bullet's terms). Measured with Warp 1.19's NVRTC: momentum 1080 -> 968 instructions
+    (-10 %), velocity gradient 760 -> 712 (-6 %); asserted: strictly smaller."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import cubin_info
+    from sphwarp.kernels import density, momentum_energy
+
+    wp.init()
+    for static in ({}, dict(kernel_type=0, dimension=3)):
+        m = momentum_energy.pair_kernels("float32", art=True, hourglass=False, images=False, **static)
+        g = density.gradient_kernels("float32", images=False, **static)
+        res = {name: cubin_info.module_resources(k.module, 90)[name]
+               for name, k in (("momentum_energy_list", m.momentum_energy_list),
+                               ("velocity_gradient_list", g.velocity_gradient_list))}
+        if not static:
+            general = res
+    for name, r in res.items():
+        assert r["code_bytes"] < general[name]["code_bytes"], (name, r, general[name])
+        assert r["registers"] <= general[name]["registers"] and r.get("frame_bytes", 0) == 0, (name, r)

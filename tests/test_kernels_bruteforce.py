@@ -733,13 +733,17 @@ def test_hourglass_pair_term(rng, dimension, precision, device, neighbors, launc
     check_with_extra_pair_force(s, ref, Fh, accel, de, precision, "hourglass viscosity")
 
 
-SPECIALISED = [dict(art=False, hourglass=False, images=False), dict(art=True, hourglass=False, images=False),
-               dict(art=False, hourglass=True, images=True), dict(art=True, hourglass=False, images=False, lanes=4),
+#: The builds compared with the general one; ``static``: the SPH kernel (the System's cubic spline)
+#: and the dimension fixed at compile time too (kernels/sph_kernel.py), as the stepper does on CUDA.
+SPECIALISED = [dict(art=False, hourglass=False, images=False),
+               dict(art=True, hourglass=False, images=False, static=True),
+               dict(art=False, hourglass=True, images=True, static=True),
+               dict(art=True, hourglass=False, images=False, lanes=4, static=True),
                dict(art=True, hourglass=True, images=True, lanes=8)]
 
 
-@pytest.mark.parametrize("spec", SPECIALISED, ids=["plain", "art", "hourglass-images", "art-lanes4",
-                                                   "general-lanes8"])
+@pytest.mark.parametrize("spec", SPECIALISED, ids=["plain", "art-static", "hourglass-images-static",
+                                                   "art-lanes4-static", "general-lanes8"])
 def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precision, device, neighbors, spec, launch):
     """The stepper's CUDA builds (kernels/momentum_energy.py ``pair_kernels`` and kernels/density.py
     ``gradient_kernels`` without the code of absent terms, and with several threads per list row:
@@ -750,6 +754,11 @@ def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precis
     largest pair term). Lanes need CUDA (register shuffles)."""
     if spec.get("lanes", 1) > 1 and not wp.get_device(device).is_cuda:
         pytest.skip("several lanes per row need CUDA (kernels/lanes.py)")
+    spec = dict(spec)
+    static = {}
+    if spec.pop("static", False):  # the System's kernel (run_momentum_energy's default) and dimension
+        static = dict(kernel_type=KERNEL_TYPES["cubic_spline"], dimension=dimension)
+        spec.update(static)
     s = System(rng, dimension, precision, device)
     sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
     correction = np.tile(np.eye(3), (s.n, 1, 1)) + 0.1 * rng.normal(size=(s.n, 3, 3))
@@ -769,7 +778,7 @@ def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precis
         assert_close(a, b, precision, what)
     assert special[2] == pytest.approx(general[2], rel=TOL[precision], abs=0.0)
     grad = dict(neighbors=neighbors, corrected=1, planes=kw.get("planes"))
-    grad_spec = {"images": spec["images"], "lanes": spec.get("lanes", 1)}
+    grad_spec = {"images": spec["images"], "lanes": spec.get("lanes", 1), **static}
     for what, a, b in zip(("grad v", "drho/dt"), run_velocity_gradient(s, launch, specialise=grad_spec, **grad),
                           run_velocity_gradient(s, launch, **grad)):
         assert_close(a, b, precision, what)

@@ -438,3 +438,32 @@ def test_run_with_lanes_per_row_matches_one_lane(monkeypatch, lanes):
         scale = np.abs(ref).max()
         np.testing.assert_allclose(runs[lanes][k], ref, rtol=0.0, atol=1e-9 * scale, err_msg=k)
     assert np.abs(runs[1]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
+@pytest.mark.parametrize("precision, variable, tol", [("float64", "SPHWARP_STATIC_KERNEL", 1e-12),
+                                                     ("float32", "SPHWARP_FAST_MATH", 1e-4)])
+def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol):
+    """The CUDA build options of the pair loops (sphwarp/stepper.py ``cuda_tuning``) on the colliding
+    blocks on their wall, 40 steps in CUDA graphs, against the build without the option:
+    - SPHWARP_STATIC_KERNEL (default on: the SPH kernel and dimension fixed at compile time) is the
+      same arithmetic with its switches folded (kernels/sph_kernel.py): equal to 1e-12 of each
+      field's largest magnitude in float64 (a contraction into a fused multiply-add may differ);
+    - SPHWARP_FAST_MATH (approximate float32 division, reciprocal and square root, 2 ulps each
+      instead of 0.5) in float32: within 1e-4 of each field's largest magnitude after 40 steps,
+      about 1,700 float32 ulps (eps = 6e-8): room for a few-ulp change per operation grown by a
+      collision over 40 steps, and far below any physical difference (a wrong term is O(1))."""
+    import tomllib
+
+    data = tomllib.loads(COLLIDE)
+    data["simulation"]["precision"] = precision
+    runs = {}
+    for on in ("0", "1"):
+        monkeypatch.setenv(variable, on)
+        sim = Simulation.from_dict(data, device="cuda:0")
+        sim.step(40)
+        runs[on] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
+    for k, ref in runs["0"].items():
+        scale = np.abs(ref).max()
+        np.testing.assert_allclose(runs["1"][k], ref, rtol=0.0, atol=tol * scale, err_msg=k)
+    assert np.abs(runs["0"]["deviatoric_stress"]).max() > 1e6  # the blocks did collide

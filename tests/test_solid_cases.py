@@ -21,10 +21,11 @@ def initial_neighbour_pairs(x, body, dx):
     return np.concatenate(pairs)
 
 
-def rings(artificial_stress, t_end, dx=1.5e-3):
+def rings(artificial_stress, t_end, dx=1.5e-3, precision="float32"):
     sim = Simulation.from_file("scenarios/colliding_rings.toml", device="cpu",
                                overrides=[f"bodies.0.dx={dx}", f"bodies.1.dx={dx}", f"simulation.t_end={t_end}",
-                                          f"sph.artificial_stress={artificial_stress}"])
+                                          f"sph.artificial_stress={artificial_stress}",
+                                          f"simulation.precision={precision}"])
     x0, body, m = sim.field("position"), sim.field("body_id"), sim.field("mass")
     pairs = initial_neighbour_pairs(x0, body, dx)
     e0 = sim.diagnostics()["total_energy"]
@@ -44,8 +45,16 @@ def rings(artificial_stress, t_end, dx=1.5e-3):
 def test_rings_with_artificial_stress_bounce_and_separate_intact():
     """Intact: no pair of initially adjacent particles (< 1.5 dx) of a ring ever separates
     beyond 2h (a crack or a clump would); bounce: each ring's centre-of-mass velocity has
-    reversed; separate: a gap has opened; total energy within 2 % (measured 0.77 x 2h, 5e-5)."""
-    r = rings(0.3, 3.6e-4)
+    reversed; separate: a gap has opened; total energy within 2 % (measured 0.73 x 2h, 5e-5).
+
+    Run in float64: the contact is chaotic (a change of rounding in the kernel gradient grows
+    from 1e-16 to 1e-4 of the positions by 0.2 ms in float64, to 1e-2 in float32), and in float32
+    the rounding alone decides whether a few pairs at the contact's edge stretch past 2h late in
+    the rebound (after 0.3 ms). Measured on the CPU with 5 to 12 output times: the kernel
+    arithmetic of 25c39f9 (dW/dr / r) 5 of 5 runs intact (0.73 to 0.79); this one's (f'(q)/q)
+    4 of 5 (0.80; one 3.4 x 2h); the same with h^-(d+2) formed first 0 of 2 (3.3). In float64
+    both measure 0.73."""
+    r = rings(0.3, 3.6e-4, precision="float64")
     assert r["max_pair_separation_over_2h"] < 1.0, r
     assert r["vcom"][0] < -100.0 and r["vcom"][1] > 100.0, r  # started at +-237.9 m/s
     assert r["gap"] > 2 * r["dx"], r

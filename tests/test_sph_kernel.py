@@ -6,7 +6,10 @@ For each kernel (cubic spline, Wendland C2, Wendland C4) and dimension 1/2/3:
 (b) compact support: W = dW/dr = 0 for r >= 2h, W > 0 and dW/dr < 0 just inside;
 (c) dW/dr is the derivative of W (central finite differences);
 (d) a regular lattice reproduces rho0 in its interior, within the measured quadrature error;
-(e) float32 and float64 agree.
+(e) float32 and float64 agree;
+(f) grad W = dW/dr r_ij / r (evaluated as sigma_d / h^(d+2) f'(q)/q r_ij), zero at r = 0;
+(g) the build specialised to one kernel and dimension at compile time (the CUDA pair loops')
+    gives what the general build gives and ignores SPHParams' kernel and dimension.
 """
 
 import math
@@ -35,16 +38,29 @@ def params(precision: str, kernel: str, dimension: int):
 
 
 def tabulate(r: np.ndarray, h: float, kernel: str, dimension: int, precision: str = "float64",
-             device: str = "cpu") -> tuple[np.ndarray, np.ndarray]:
-    """(W, dW/dr) at distances r through the evaluate_kernel Warp kernel, as float64 arrays."""
+             device: str = "cpu", static: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(W, dW/dr) at distances r through the evaluate_kernel Warp kernel, as float64 arrays;
+    ``static`` = (kernel type, dimension) of a specialised build (sph_kernel.build)."""
     T = real_types(precision)
-    K = sph_kernel.build(precision)
+    K = sph_kernel.build(precision, *(static or ()))
     ra = wp.array(np.asarray(r, dtype=T.np_dtype), dtype=T.Real, device=device)
     w = wp.zeros(len(r), dtype=T.Real, device=device)
     dw = wp.zeros(len(r), dtype=T.Real, device=device)
     wp.launch(K.evaluate_kernel, dim=len(r), inputs=[ra, h, params(precision, kernel, dimension)],
               outputs=[w, dw], device=device)
     return w.numpy().astype(np.float64), dw.numpy().astype(np.float64)
+
+
+def tabulate_gradient(rij: np.ndarray, h: float, kernel: str, dimension: int, precision: str = "float64",
+                      device: str = "cpu", static: tuple | None = None) -> np.ndarray:
+    """grad_i W at separations rij (N, 3) through the evaluate_gradient Warp kernel, float64."""
+    T = real_types(precision)
+    K = sph_kernel.build(precision, *(static or ()))
+    ra = wp.array(np.asarray(rij, dtype=T.np_dtype), dtype=T.vec3, device=device)
+    g = wp.zeros(len(rij), dtype=T.vec3, device=device)
+    wp.launch(K.evaluate_gradient, dim=len(rij), inputs=[ra, h, params(precision, kernel, dimension)],
+              outputs=[g], device=device)
+    return g.numpy().astype(np.float64)
 
 
 def measure(r: np.ndarray, dimension: int) -> np.ndarray:
@@ -189,3 +205,64 @@ def test_float32_matches_float64(kernel, dimension, device):
     w64, dw64 = tabulate(r, h32, kernel, dimension, "float64", device)
     assert np.max(np.abs(w32 - w64)) <= 1e-6 * np.max(np.abs(w64))
     assert np.max(np.abs(dw32 - dw64)) <= 1e-6 * np.max(np.abs(dw64))
+
+
+# -- (f) gradient ----------------------------------------------------------------------------------
+def separations(dimension: int, precision: str) -> np.ndarray:
+    """Separations r_ij over the whole support and a little beyond (q in [0, 2.1]), in random
+    directions of the run's dimensions, rounded to the precision; the first is r = 0."""
+    rng = np.random.default_rng(7)
+    q = np.concatenate([[0.0], rng.uniform(1e-3, 2.1, 400), [0.5, 1.0, 1.5, 2.0]])
+    u = np.zeros((len(q), 3))
+    u[:, :dimension] = rng.normal(size=(len(q), dimension))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    return (q[:, None] * H * u).astype(real_types(precision).np_dtype).astype(np.float64)
+
+
+@pytest.mark.parametrize("dimension", DIMENSIONS)
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_gradient_is_dwdr_along_rij(kernel, dimension, precision, device):
+    # kernel_gradient multiplies r_ij by sigma_d / h^(d+2) f'(q)/q instead of dividing dW/dr by r:
+    # the same number up to a few roundings (eps_32 = 6e-8, eps_64 = 1.1e-16), bounded by 1e-6
+    # (float32) / 1e-13 (float64) of the largest |grad W| (10 ulps and more). At r = 0 exactly 0.
+    rij = separations(dimension, precision)
+    r = np.linalg.norm(rij, axis=1)
+    grad = tabulate_gradient(rij, H, kernel, dimension, precision, device)
+    _, dw = tabulate(r, H, kernel, dimension, precision, device)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ref = np.where(r[:, None] > 0.0, dw[:, None] * rij / r[:, None], 0.0)
+    scale = np.abs(ref).max()
+    assert scale > 0.0
+    assert np.abs(grad - ref).max() <= {"float32": 1e-6, "float64": 1e-13}[precision] * scale
+    assert np.all(grad[0] == 0.0) and np.all(grad[r >= SUPPORT * H] == 0.0)
+    assert np.all(np.einsum("ia,ia->i", grad, rij)[(r > 0) & (r < 1.98 * H)] < 0.0)  # attractive: W falls with r
+
+
+# -- (g) compile-time specialisation -----------------------------------------------------------------
+@pytest.mark.parametrize("dimension", DIMENSIONS)
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_specialised_build_equals_general(kernel, dimension, precision, device):
+    # Same operations in the same order with the switches folded away: equal to 4 ulps of the
+    # largest value (a compiler may contract a multiply-add differently once constants are known).
+    # The specialised build is given params of another kernel and dimension, which it must ignore.
+    static = (KERNEL_TYPES[kernel], dimension)
+    other_kernel = KERNELS[(KERNELS.index(kernel) + 1) % len(KERNELS)]
+    other_dimension = dimension % 3 + 1
+    rij = separations(dimension, precision)
+    r = np.linalg.norm(rij, axis=1)
+    eps = 4.0 * np.finfo(real_types(precision).np_dtype).eps
+    for a, b in [(tabulate(r, H, kernel, dimension, precision, device),
+                  tabulate(r, H, other_kernel, other_dimension, precision, device, static=static)),
+                 ((tabulate_gradient(rij, H, kernel, dimension, precision, device),),
+                  (tabulate_gradient(rij, H, other_kernel, other_dimension, precision, device, static=static),))]:
+        for general, special in zip(a, b):
+            assert np.abs(special - general).max() <= eps * np.abs(general).max()
+
+
+def test_specialisation_is_checked():
+    with pytest.raises(ValueError, match="both kernel_type and dimension"):
+        sph_kernel.build("float32", 0, None)
+    with pytest.raises(ValueError, match="no kernel type 5"):
+        sph_kernel.build("float32", 5, 3)
+    with pytest.raises(ValueError, match="in dimension 4"):
+        sph_kernel.build("float32", 0, 4)
