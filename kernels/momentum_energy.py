@@ -153,7 +153,7 @@ def build(precision: str) -> SimpleNamespace:
         """(f^n, r dW/dr) of each lattice offset r_ij (m) for the artificial-stress offset c."""
         k = wp.tid()
         r = wp.length(offsets[k])
-        f = K.kernel_w(r, h, p) / K.kernel_w(spacing, h, p)
+        f = K.kernel_ratio(r, spacing, h, p)
         weights[k] = vec2(wp.pow(f, art_n), r * K.kernel_dwdr(r, h, p))
 
     return SimpleNamespace(effective_stress=effective_stress, damaged_stress=damaged_stress,
@@ -251,7 +251,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         if wp.static(ART):
             if use_art != 0:
                 # R_i + R_j = 0 (no tension at either) adds 0: evaluated regardless, no branch
-                f = K.kernel_w(r, hij, p) / K.kernel_w(spacing_ij, hij, p)
+                f = K.kernel_ratio(r, spacing_ij, hij, p)  # W(r_ij) / W(mean spacing)
                 fn = Real(0.0)
                 if art_n == Real(4.0):
                     f2 = f * f

@@ -181,6 +181,14 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         return normalisation(kt, d) * h_power(inv_h, d) * shape(r * inv_h, kt, d)
 
     @wp.func(module=M)
+    def kernel_ratio(r: Real, s: Real, h: Real, p: SPHParams) -> Real:
+        """W(r, h) / W(s, h) (s < 2h): the normalisation and h^-d cancel, so it is f(r/h) / f(s/h)."""
+        kt = kind(p)
+        d = dim(p)
+        inv_h = Real(1.0) / h
+        return shape(r * inv_h, kt, d) / shape(s * inv_h, kt, d)
+
+    @wp.func(module=M)
     def kernel_dwdr(r: Real, h: Real, p: SPHParams) -> Real:
         """dW/dr in 1/m^(d+1)."""
         kt = kind(p)
@@ -218,6 +226,7 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         grad[i] = kernel_gradient(rij[i], wp.length(rij[i]), h, p)
 
     return SimpleNamespace(kernel_w=kernel_w, kernel_dwdr=kernel_dwdr, kernel_gradient=kernel_gradient,
+                           kernel_ratio=kernel_ratio,
                            evaluate_kernel=evaluate_kernel, evaluate_gradient=evaluate_gradient, h_power=h_power,
                            module=M)
 
