@@ -19,11 +19,16 @@ def modules(precision: str) -> list:
     import importlib
 
     namespaces = [importlib.import_module(f"{__name__}.{name}").build(precision) for name in KERNEL_FILES]
-    # the pair loops' builds: the general one, and the CUDA specialisation without optional terms
+    # the pair loops' builds: the general one, the CUDA specialisation without optional terms, and
+    # one fixed to an SPH kernel and dimension at compile time (a Wendland kernel in 2D: the
+    # specialised switches of sph_kernel.py; the 3D cubic spline is compiled by the codegen tests)
     density, momentum = (importlib.import_module(f"{__name__}.{name}") for name in ("density", "momentum_energy"))
     namespaces += [density.gradient_kernels(precision), density.gradient_kernels(precision, images=False),
+                   density.gradient_kernels(precision, images=False, kernel_type=2, dimension=2),
                    momentum.pair_kernels(precision), momentum.pair_kernels(precision, art=False, hourglass=False,
-                                                                           images=False)]
+                                                                           images=False),
+                   momentum.pair_kernels(precision, art=True, hourglass=True, images=False, kernel_type=2,
+                                         dimension=2)]
     found = []
     for namespace in namespaces:
         for value in vars(namespace).values():
