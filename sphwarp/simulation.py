@@ -10,6 +10,7 @@ The CLI (sphwarp/cli.py) is a thin layer over this class.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -24,6 +25,7 @@ import warp as wp
 
 from sphwarp import geometry
 from sphwarp.kernels import boundary as boundary_kernels
+from sphwarp.kernels import fpmode as fpmode_kernels
 from sphwarp.kernels.types import real_types
 from sphwarp.materials import material_params
 from sphwarp.scenario import Scenario, load_scenario, scenario_from_dict
@@ -321,16 +323,50 @@ class Simulation:
         """Take ``n`` steps (no host synchronisation in between). A Verlet neighbour list is kept
         across calls while its skin lasts; checkpoints record what it was built from, so a run
         rebuilds on the same steps whether or not it was interrupted and resumed between calls
-        (sphwarp/checkpoint.py)."""
+        (sphwarp/checkpoint.py). On an x86 CPU the steps run with subnormal numbers flushed to
+        zero (kernels/fpmode.py; ``SPHWARP_CPU_SUBNORMALS=1`` keeps them), the thread's previous
+        mode restored after."""
         if self.device.is_cuda and self.use_cuda_graphs:
             while n >= 2:
                 wp.capture_launch(self._step_pair_graph())
                 n -= 2
-        for _ in range(n):
-            a, b = self._states
-            self.stepper.step(a, b, self.clock)
-            self._states = (b, a)
+        with self._cpu_mode():
+            for _ in range(n):
+                a, b = self._states
+                self.stepper.step(a, b, self.clock)
+                self._states = (b, a)
         self.state = self._states[0]
+
+    @contextlib.contextmanager
+    def _cpu_mode(self):
+        """Flush subnormals to zero on the CPU for the duration (kernels/fpmode.py)."""
+        if not self.device.is_cpu or os.environ.get("SPHWARP_CPU_SUBNORMALS", "").strip() == "1" \
+                or self.__dict__.get("_fp_unavailable"):
+            yield
+            return
+        K = fpmode_kernels.build()
+        out = self.__dict__.get("_fp_word")
+        if out is None:
+            out = self._fp_word = wp.zeros(1, dtype=wp.int32, device=self.device)
+        try:
+            wp.launch(K.read_mode, dim=1, outputs=[out], device=self.device)
+            saved = int(out.numpy()[0])
+        except Exception as err:  # a compiler without the x86 builtins: run with IEEE subnormals
+            warnings.warn(f"could not read the CPU's floating-point mode ({err}); subnormals are not flushed",
+                          RuntimeWarning, stacklevel=3)
+            self._fp_unavailable = True
+            yield
+            return
+        if saved < 0:  # not an x86 CPU
+            self._fp_unavailable = True
+            yield
+            return
+        wp.launch(K.write_mode, dim=1, inputs=[saved | fpmode_kernels.FLUSH_SUBNORMALS], outputs=[out],
+                  device=self.device)
+        try:
+            yield
+        finally:
+            wp.launch(K.write_mode, dim=1, inputs=[saved], outputs=[out], device=self.device)
 
     def _step_pair_graph(self):
         """The CUDA graph of two steps a -> b -> a for the current buffer order (captured lazily;
