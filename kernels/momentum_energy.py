@@ -271,7 +271,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                           tj: mat33, rj: mat33, lj: mat33, use_art_stress: int, art_n: Real, corrected: int,
                           hg: Real, p: SPHParams):
         """m_j times the pair terms of a neighbour within the support, and |mu_ij| (both loops)."""
-        # (used only with use_art_stress; R_j is zero without it, packed so)
+        # (read by pair_terms only with use_art_stress)
         sp_ij = Real(0.5) * (spi + spj)
         of_ij = Real(0.5) * (ofi + ofj)
         lbar = mat33()

@@ -340,33 +340,37 @@ class Simulation:
     @contextlib.contextmanager
     def _cpu_mode(self):
         """Flush subnormals to zero on the CPU for the duration (kernels/fpmode.py)."""
-        if not self.device.is_cpu or os.environ.get("SPHWARP_CPU_SUBNORMALS", "").strip() == "1" \
-                or self.__dict__.get("_fp_unavailable"):
+        saved = self._cpu_fp_mode()
+        if saved is None:
             yield
             return
         K = fpmode_kernels.build()
-        out = self.__dict__.get("_fp_word")
-        if out is None:
-            out = self._fp_word = wp.zeros(1, dtype=wp.int32, device=self.device)
-        try:
-            wp.launch(K.read_mode, dim=1, outputs=[out], device=self.device)
-            saved = int(out.numpy()[0])
-        except Exception as err:  # a compiler without the x86 builtins: run with IEEE subnormals
-            warnings.warn(f"could not read the CPU's floating-point mode ({err}); subnormals are not flushed",
-                          RuntimeWarning, stacklevel=3)
-            self._fp_unavailable = True
-            yield
-            return
-        if saved < 0:  # not an x86 CPU
-            self._fp_unavailable = True
-            yield
-            return
-        wp.launch(K.write_mode, dim=1, inputs=[saved | fpmode_kernels.FLUSH_SUBNORMALS], outputs=[out],
+        wp.launch(K.write_mode, dim=1, inputs=[saved | fpmode_kernels.FLUSH_SUBNORMALS], outputs=[self._fp_word],
                   device=self.device)
         try:
             yield
         finally:
-            wp.launch(K.write_mode, dim=1, inputs=[saved], outputs=[out], device=self.device)
+            wp.launch(K.write_mode, dim=1, inputs=[saved], outputs=[self._fp_word], device=self.device)
+
+    def _cpu_fp_mode(self) -> int | None:
+        """The launching thread's MXCSR, or None where subnormals are not to be flushed: not the
+        CPU, ``SPHWARP_CPU_SUBNORMALS=1``, not an x86 CPU, or the register cannot be read."""
+        if not self.device.is_cpu or os.environ.get("SPHWARP_CPU_SUBNORMALS", "").strip() == "1" \
+                or self.__dict__.get("_fp_unavailable"):
+            return None
+        if "_fp_word" not in self.__dict__:
+            self._fp_word = wp.zeros(1, dtype=wp.int32, device=self.device)
+        try:
+            wp.launch(fpmode_kernels.build().read_mode, dim=1, outputs=[self._fp_word], device=self.device)
+            saved = int(self._fp_word.numpy()[0])
+        except Exception as err:  # a compiler without the x86 builtins: run with IEEE subnormals
+            warnings.warn(f"could not read the CPU's floating-point mode ({err}); subnormals are not flushed",
+                          RuntimeWarning, stacklevel=4)
+            saved = -1
+        if saved < 0:
+            self._fp_unavailable = True
+            return None
+        return saved
 
     def _step_pair_graph(self):
         """The CUDA graph of two steps a -> b -> a for the current buffer order (captured lazily;

@@ -140,16 +140,16 @@ class Stepper:
         self.pair_block_dim = tuning.get("block_dim", 256)
         self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
         fast_math = bool(tuning.get("fast_math", 0))
-        static = cuda and bool(tuning.get("static_kernel", 1))
-        static_kernel = (KERNEL_TYPES[config.kernel], config.dimension) if static else (None, None)
+        # the SPH kernel and dimension fixed at compile time (kernels/sph_kernel.py), CUDA only
+        static = (dict(kernel_type=KERNEL_TYPES[config.kernel], dimension=config.dimension)
+                  if cuda and tuning.get("static_kernel", 1) else {})
         self.k_pairs = momentum_kernels.pair_kernels(
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=fast_math, kernel_type=static_kernel[0], dimension=static_kernel[1])
+            fast_math=fast_math, **static)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
-                                                           lanes=self.lanes, fast_math=fast_math,
-                                                           kernel_type=static_kernel[0], dimension=static_kernel[1])
+                                                           lanes=self.lanes, fast_math=fast_math, **static)
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()
