@@ -17,7 +17,7 @@ Units: ``weibull_k`` is per m^3 in every dimension. A 2D (plane-strain) body is 
 slab one lattice spacing thick (V = area x dx) and a 1D body as a rod of cross-section dx^2
 (V = length x dx^2) for the flaw count, so the same material parameters serve all dimensions.
 
-Seeding is vectorised (batches of random draws, ``np.unique`` for first occurrences) and
+Seeding is vectorised (batches of random draws, a per-particle minimum for first occurrences, one sort of unique keys to group the flaws by particle) and
 reproducible from the scenario's seed: the same seed gives the same flaws on every device
 (the draws are made on the host with NumPy's PCG64).
 """
@@ -75,8 +75,10 @@ def seed_body(n: int, volume: float, k: float, m: float, rng: np.random.Generato
         covered[idx] = True
         total += batch
     idx = np.concatenate(draws)
-    # Stop at the flaw that covers the last uncovered particle.
-    _, first = np.unique(idx, return_index=True)
+    # Stop at the flaw that covers the last uncovered particle: the largest of the particles'
+    # first draws (an unbuffered minimum per particle, O(draws); np.unique would sort them).
+    first = np.full(n, idx.size, dtype=np.int64)
+    np.minimum.at(first, idx, np.arange(idx.size, dtype=np.int64))
     n_flaws = int(first.max()) + 1
     if factor > 1.0:
         # Deal on with the same rule: the draws already made, then more from the same stream.
@@ -86,10 +88,23 @@ def seed_body(n: int, volume: float, k: float, m: float, rng: np.random.Generato
     idx = idx[:n_flaws]
     j = np.arange(1, n_flaws + 1, dtype=np.float64)
     eps = (j / (k * volume)) ** (1.0 / m)
-    order = np.argsort(idx, kind="stable")  # stable: thresholds stay ascending per particle
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(idx, minlength=n), out=offsets[1:])
-    return Flaws(offsets, eps[order])
+    return Flaws(offsets, eps[_order_by_particle(idx, n)])
+
+
+def _order_by_particle(idx: np.ndarray, n: int) -> np.ndarray:
+    """The stable argsort of ``idx`` (particle of each flaw, in [0, n)): flaw indices grouped by
+    particle, ascending within each (so the thresholds stay ascending per particle). Sorts the
+    unique keys idx n_f + j, which NumPy's SIMD sort does several times faster than a stable
+    argsort; falls back to that where the keys would overflow 63 bits."""
+    m = idx.size
+    if m and n > (2**62) // m:
+        return np.argsort(idx, kind="stable")
+    key = idx.astype(np.int64) * m + np.arange(m, dtype=np.int64)
+    key.sort()
+    key %= m
+    return key
 
 
 def concatenate(parts: list[Flaws]) -> Flaws:

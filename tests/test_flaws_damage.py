@@ -107,13 +107,29 @@ def test_flaw_factor_is_a_material_key():
         resolve_material("x", {"base": "basalt", "flaw_factor": 0.9})
 
 
-def test_vectorised_seeding_of_a_million_particles_is_fast():
-    import time
+def test_seeding_a_million_particles_covers_every_one():
+    """The vectorised path at scale (timing is benchmarks' business, not a test's): every
+    particle has a flaw, the count N_c is the coupon collector's time (N_c / N - ln N tends to a
+    standard Gumbel variable, Erdos & Renyi 1961: inside (-2.5, 7) with probability 0.999), the
+    offsets partition the thresholds, and each particle's thresholds ascend."""
+    n = 1_000_000
+    f = flaws.seed_body(n, 1e-3, 4e35, 9.0, np.random.default_rng(0))
+    assert np.all(f.count >= 1) and f.offsets[0] == 0 and f.offsets[-1] == f.thresholds.size
+    assert -2.5 < f.thresholds.size / n - np.log(n) < 7.0
+    step = np.diff(f.thresholds)
+    inside = np.ones(step.size, dtype=bool)
+    inside[f.offsets[1:-1] - 1] = False  # the steps between one particle's last and the next one's first
+    assert np.all(step[inside] > 0)
 
-    t0 = time.perf_counter()
-    f = flaws.seed_body(1_000_000, 1e-3, 4e35, 9.0, np.random.default_rng(0))
-    assert np.all(f.count >= 1)
-    assert time.perf_counter() - t0 < 60.0  # seconds; measured ~3 s here (a bound, not a benchmark)
+
+@pytest.mark.parametrize("n, m", [(1, 1), (5, 40), (1000, 9000), (3, 0)])
+def test_grouping_by_particle_is_the_stable_argsort(n, m):
+    rng = np.random.default_rng(n + m)
+    idx = rng.integers(0, n, size=m)
+    expected = np.argsort(idx, kind="stable")
+    assert np.array_equal(flaws._order_by_particle(idx, n), expected)
+    # the fallback for keys past 63 bits gives the same
+    assert np.array_equal(flaws._order_by_particle(idx, 2**62), expected)
 
 
 def run_damage(precision, device, stress, n_flaws, thresholds, steps, dt, h):
