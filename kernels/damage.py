@@ -31,6 +31,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import strength
 from .types import module_name, real_types
 
 #: Largest change of D^(1/3) in one step.
@@ -42,6 +43,7 @@ def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, mat33, MaterialParams = T.Real, T.mat33, T.MaterialParams
     M = module_name("damage", precision)
+    St = strength.build(precision)
     third = 1.0 / 3.0  # folded in Python (see sph_kernel.build)
 
     @wp.func(module=M)
@@ -64,8 +66,9 @@ def build(precision: str) -> SimpleNamespace:
         ``sigma``, damage D, smoothing length h, flaws thresholds[start:end] and n_act active."""
         if end <= start:
             return Real(0.0), n_act
-        Q, d = wp.eig3(sigma)
-        st = wp.max(d[0], wp.max(d[1], d[2]))
+        if St.tension_bound(sigma) <= Real(0.0):  # no tension (most particles of an impact)
+            return Real(0.0), n_act
+        st = St.max_principal(sigma)
         if st <= Real(0.0):
             return Real(0.0), n_act
         n_now = count_below(thresholds, start, end, st / m.youngs_modulus)

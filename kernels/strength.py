@@ -90,18 +90,49 @@ def build(precision: str) -> SimpleNamespace:
             plastic_strain[i] = ep + dep
 
     @wp.func(module=M)
+    def tension_bound(a: mat33) -> Real:
+        """An upper bound of the eigenvalues of ``a`` (Gershgorin: every one is <= max_k (a_kk +
+        sum_l!=k |a_kl|)); <= 0 means no principal value is tensile (most particles of an impact)."""
+        g0 = a[0, 0] + wp.abs(a[0, 1]) + wp.abs(a[0, 2])
+        g1 = a[1, 1] + wp.abs(a[1, 0]) + wp.abs(a[1, 2])
+        g2 = a[2, 2] + wp.abs(a[2, 0]) + wp.abs(a[2, 1])
+        return wp.max(g0, wp.max(g1, g2))
+
+    @wp.func(module=M)
+    def max_principal(a: mat33) -> Real:
+        """The largest eigenvalue of the symmetric part of ``a``, in closed form (Smith 1961,
+        Commun. ACM 4, 168: the eigenvalues of a symmetric 3x3 matrix are q + 2 p cos(phi + 2 pi k/3)
+        with q = tr(a)/3, p = |a - q I|_F / sqrt(6), cos(3 phi) = det((a - q I)/p)/2, 0 <= phi <= pi/3).
+        Evaluated in float64 whatever the precision: the largest root is accurate to about
+        1e-15 |a| where it is simple and to about 1e-8 p where it is double (the arccosine's
+        slope at -1), several times cheaper than the Jacobi eigensolver (wp.eig3)."""
+        a00 = wp.float64(a[0, 0])
+        a11 = wp.float64(a[1, 1])
+        a22 = wp.float64(a[2, 2])
+        a01 = wp.float64(0.5) * (wp.float64(a[0, 1]) + wp.float64(a[1, 0]))
+        a02 = wp.float64(0.5) * (wp.float64(a[0, 2]) + wp.float64(a[2, 0]))
+        a12 = wp.float64(0.5) * (wp.float64(a[1, 2]) + wp.float64(a[2, 1]))
+        q = (a00 + a11 + a22) / wp.float64(3.0)
+        b00 = a00 - q
+        b11 = a11 - q
+        b22 = a22 - q
+        off = a01 * a01 + a02 * a02 + a12 * a12
+        p2 = b00 * b00 + b11 * b11 + b22 * b22 + wp.float64(2.0) * off
+        if p2 <= wp.float64(0.0):
+            return Real(q)  # a multiple of the identity
+        p = wp.sqrt(p2 / wp.float64(6.0))
+        det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
+        r = wp.clamp(det / (wp.float64(2.0) * p * p * p), wp.float64(-1.0), wp.float64(1.0))
+        return Real(q + wp.float64(2.0) * p * wp.cos(wp.acos(r) / wp.float64(3.0)))
+
+    @wp.func(module=M)
     def artificial_stress_of(sig: mat33, rho: Real, epsilon: Real, shear_modulus: Real) -> mat33:
         """R = Q diag(-epsilon max(sigma'_a, 0)/rho^2) Q^T  (m^5/(kg s^2)) of the total stress
         ``sig``; zero for fluids (no shear modulus). Symmetric to the last bit (the mean of the
         product and its transpose), so six values hold it (kernels/momentum_energy.py packs it so)."""
         if shear_modulus <= Real(0.0):
             return mat33()
-        # Gershgorin: every eigenvalue is <= max_a (sig_aa + sum_b!=a |sig_ab|); when that bound
-        # is <= 0 there is no tension and R = 0 without an eigendecomposition (most particles).
-        g0 = sig[0, 0] + wp.abs(sig[0, 1]) + wp.abs(sig[0, 2])
-        g1 = sig[1, 1] + wp.abs(sig[1, 0]) + wp.abs(sig[1, 2])
-        g2 = sig[2, 2] + wp.abs(sig[2, 0]) + wp.abs(sig[2, 1])
-        if wp.max(g0, wp.max(g1, g2)) <= Real(0.0):
+        if tension_bound(sig) <= Real(0.0):  # no tension: R = 0 without an eigendecomposition
             return mat33()
         Q, d = wp.eig3(sig)  # stress = Q diag(d) Q^T, eigenvectors in the columns of Q
         s = -epsilon / (rho * rho)
@@ -120,4 +151,5 @@ def build(precision: str) -> SimpleNamespace:
 
     return SimpleNamespace(stress_rate=stress_rate, radial_return=radial_return,
                            artificial_stress=artificial_stress, jaumann_rate=jaumann_rate,
-                           von_mises_return=von_mises_return, artificial_stress_of=artificial_stress_of)
+                           von_mises_return=von_mises_return, artificial_stress_of=artificial_stress_of,
+                           tension_bound=tension_bound, max_principal=max_principal)

@@ -4,6 +4,8 @@ References: Libersky & Petschek (1991) for the Jaumann rate; Wilkins (1964) for 
 return; REFERENCES.md case 4 for the two-wave structure of an elastic-plastic planar impact.
 """
 
+import functools
+
 import numpy as np
 import pytest
 import warp as wp
@@ -203,3 +205,70 @@ def test_artificial_stress_tensor(precision):
     tol = 1e-5 if precision == "float32" else 1e-10  # Jacobi eigensolver accuracy
     assert np.max(np.abs(got - want)) <= tol * scale
     assert np.all(got[16:] == 0.0)
+
+
+@functools.cache
+def _principal_kernel(precision):
+    T = real_types(precision)
+    K = strength.build(precision)
+
+    @wp.kernel(module=f"tests.test_strength.principal.{precision}")
+    def principal(a: wp.array(dtype=T.mat33), top: wp.array(dtype=T.Real), bound: wp.array(dtype=T.Real)):
+        i = wp.tid()
+        top[i] = K.max_principal(a[i])
+        bound[i] = K.tension_bound(a[i])
+
+    return principal
+
+
+def _principal_cases(rng):
+    """Symmetric stresses (Pa) of every kind the damage model meets, and each case's
+    deviatoric scale p = |a - tr(a)/3 I| / sqrt(6) (Smith's p)."""
+    cases = []
+    A = rng.normal(size=(40, 3, 3))
+    cases += list(0.5 * (A + A.transpose(0, 2, 1)) * 10.0 ** rng.uniform(-3, 9, size=(40, 1, 1)))
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    for d in ([3e8, 3e8, 1e8], [3e8, 1e8, 1e8], [-5e7, 2e6, 2e6], [2e6, 2e6, -5e7], [1e6, 0.0, 0.0],
+              [-1e8, -1e8, -1e8], [0.0, 0.0, 0.0], [4e6, -4e6, 0.0]):
+        cases += [np.diag(d), Q @ np.diag(d) @ Q.T]
+    plane = 0.5 * (A[:6] + A[:6].transpose(0, 2, 1)) * 1e7  # plane strain: no xz, yz shear
+    plane[:, 0, 2] = plane[:, 2, 0] = plane[:, 1, 2] = plane[:, 2, 1] = 0.0
+    cases += list(plane)
+    cases += [-2e8 * np.eye(3) + 1e-3 * c for c in cases[:4]]  # nearly hydrostatic
+    a = np.array(cases)
+    dev = a - np.trace(a, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+    return a, np.sqrt(np.einsum("iab,iab->i", dev, dev) / 6.0)
+
+
+def test_max_principal_matches_the_eigenvalues(precision, device):
+    """strength.max_principal (Smith's closed form, in float64) against NumPy's eigvalsh of the
+    same rounded matrix, for random, repeated-root, plane-strain, hydrostatic and nearly hydrostatic
+    stresses of 1e-3 to 1e9 Pa. Tolerance: the float32 result is the float64 value rounded, so 1 ulp
+    of |a| (2 ** -23); in float64, 1e-14 |a| where the top root is simple and 3e-8 p where it is
+    double (the arccosine's slope near -1 turns 1e-16 into 1e-8 of p). tension_bound (Gershgorin) is
+    never below the top eigenvalue, and <= 0 for the compressive cases."""
+    T = real_types(precision)
+    a, p = _principal_cases(np.random.default_rng(21))
+    a = a.astype(T.np_dtype)
+    n = len(a)
+    top = wp.zeros(n, dtype=T.Real, device=device)
+    bound = wp.zeros(n, dtype=T.Real, device=device)
+    wp.launch(_principal_kernel(precision), dim=n, inputs=[wp.array(a, dtype=T.mat33, device=device)],
+              outputs=[top, bound], device=device)
+    got = top.numpy().astype(float)
+    eig = np.linalg.eigvalsh(a.astype(float))
+    want = eig[:, -1]
+    norm = np.max(np.abs(eig), axis=1)
+    double_top = np.isclose(eig[:, -1], eig[:, -2], rtol=1e-6, atol=0.0)
+    if precision == "float32":
+        tol = 2.0 ** -23 * norm + 1e-8 * p
+    else:
+        tol = 1e-14 * norm + np.where(double_top, 3e-8, 1e-14) * p
+    assert np.all(np.abs(got - want) <= tol), np.max(np.abs(got - want) / np.maximum(norm, 1e-300))
+    assert double_top.sum() >= 4  # the repeated-root cases are in
+    b = bound.numpy().astype(float)
+    a64 = a.astype(float)
+    rows = np.einsum("ikk->ik", a64) + np.abs(a64).sum(axis=2) - np.abs(np.einsum("ikk->ik", a64))
+    assert np.allclose(b, rows.max(axis=1), rtol=4 * 2.0 ** -23 if precision == "float32" else 1e-15, atol=0.0)
+    assert np.all(b >= want - tol)
+    assert np.sum(b <= 0.0) >= 6  # the compressive cases take the shortcut
