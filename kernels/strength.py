@@ -99,46 +99,66 @@ def build(precision: str) -> SimpleNamespace:
         return wp.max(g0, wp.max(g1, g2))
 
     @wp.func(module=M)
-    def max_principal(a: mat33) -> Real:
-        """The largest eigenvalue of the symmetric part of ``a``, in closed form (Smith 1961,
-        Commun. ACM 4, 168: the eigenvalues of a symmetric 3x3 matrix are q + 2 p cos(phi + 2 pi k/3)
-        with q = tr(a)/3, p = |a - q I|_F / sqrt(6), cos(3 phi) = det((a - q I)/p)/2, 0 <= phi <= pi/3).
-        Evaluated in float64 whatever the precision: the largest root is accurate to about
-        1e-15 |a| where it is simple and to about 1e-8 p where it is double (the arccosine's
-        slope at -1), several times cheaper than the Jacobi eigensolver (wp.eig3)."""
-        a00 = wp.float64(a[0, 0])
-        a11 = wp.float64(a[1, 1])
-        a22 = wp.float64(a[2, 2])
+    def symmetric64(a: mat33) -> wp.mat33d:
+        """The symmetric part of ``a`` in float64."""
         a01 = wp.float64(0.5) * (wp.float64(a[0, 1]) + wp.float64(a[1, 0]))
         a02 = wp.float64(0.5) * (wp.float64(a[0, 2]) + wp.float64(a[2, 0]))
         a12 = wp.float64(0.5) * (wp.float64(a[1, 2]) + wp.float64(a[2, 1]))
-        q = (a00 + a11 + a22) / wp.float64(3.0)
-        b00 = a00 - q
-        b11 = a11 - q
-        b22 = a22 - q
-        off = a01 * a01 + a02 * a02 + a12 * a12
-        p2 = b00 * b00 + b11 * b11 + b22 * b22 + wp.float64(2.0) * off
+        return wp.mat33d(wp.float64(a[0, 0]), a01, a02, a01, wp.float64(a[1, 1]), a12, a02, a12, wp.float64(a[2, 2]))
+
+    @wp.func(module=M)
+    def principal_values(a: wp.mat33d) -> wp.vec3d:
+        """The eigenvalues l0 >= l1 >= l2 of the symmetric ``a`` in closed form (Smith 1961,
+        Commun. ACM 4, 168: q + 2 p cos(phi + 2 pi k/3) with q = tr(a)/3, p = |a - q I|_F / sqrt(6),
+        cos(3 phi) = det((a - q I)/p)/2, 0 <= phi <= pi/3), in float64: accurate to about
+        1e-15 |a| for a simple root and to about 1e-8 p for a double one (the arccosine's slope at
+        +-1), several times cheaper than the Jacobi eigensolver (wp.eig3)."""
+        q = wp.trace(a) / wp.float64(3.0)
+        b = a - q * wp.identity(n=3, dtype=wp.float64)
+        p2 = wp.ddot(b, b)
         if p2 <= wp.float64(0.0):
-            return Real(q)  # a multiple of the identity
+            return wp.vec3d(q, q, q)  # a multiple of the identity
         p = wp.sqrt(p2 / wp.float64(6.0))
-        det = b00 * (b11 * b22 - a12 * a12) - a01 * (a01 * b22 - a12 * a02) + a02 * (a01 * a12 - b11 * a02)
-        r = wp.clamp(det / (wp.float64(2.0) * p * p * p), wp.float64(-1.0), wp.float64(1.0))
-        return Real(q + wp.float64(2.0) * p * wp.cos(wp.acos(r) / wp.float64(3.0)))
+        r = wp.clamp(wp.determinant(b) / (wp.float64(2.0) * p * p * p), wp.float64(-1.0), wp.float64(1.0))
+        phi = wp.acos(r) / wp.float64(3.0)
+        l0 = q + wp.float64(2.0) * p * wp.cos(phi)
+        l2 = q + wp.float64(2.0) * p * wp.cos(phi + wp.float64(2.0943951023931957))  # + 2 pi / 3
+        return wp.vec3d(l0, wp.float64(3.0) * q - l0 - l2, l2)
+
+    @wp.func(module=M)
+    def max_principal(a: mat33) -> Real:
+        """The largest eigenvalue of the symmetric part of ``a`` (principal_values)."""
+        return Real(principal_values(symmetric64(a))[0])
 
     @wp.func(module=M)
     def artificial_stress_of(sig: mat33, rho: Real, epsilon: Real, shear_modulus: Real) -> mat33:
-        """R = Q diag(-epsilon max(sigma'_a, 0)/rho^2) Q^T  (m^5/(kg s^2)) of the total stress
-        ``sig``; zero for fluids (no shear modulus). Symmetric to the last bit (the mean of the
-        product and its transpose), so six values hold it (kernels/momentum_energy.py packs it so)."""
+        """R = -epsilon/rho^2 sigma_+ (m^5/(kg s^2)), sigma_+ = Q diag(max(sigma'_a, 0)) Q^T the
+        tensile part of the total stress ``sig``; zero for fluids (no shear modulus). Formed from the
+        closed-form principal values l0 >= l1 >= l2 without eigenvectors, by the spectral projector
+        of the root that stands alone on its side of zero (Sylvester's formula): one tensile root,
+        sigma_+ = l0 (sig - l1 I)(sig - l2 I) / ((l0 - l1)(l0 - l2)); two, sigma_+ = sig - l2 (sig -
+        l0 I)(sig - l1 I) / ((l2 - l0)(l2 - l1)); three, sig. The denominators are at least
+        l0^2 resp. l2^2 and a repeated root enters only in second order, so the error stays at the
+        rounding of sig where the Jacobi eigensolver needed iterations. Symmetric to the last bit
+        (the mean of the product and its transpose), so six values hold it (kernels/momentum_energy.py
+        packs it so)."""
         if shear_modulus <= Real(0.0):
             return mat33()
         if tension_bound(sig) <= Real(0.0):  # no tension: R = 0 without an eigendecomposition
             return mat33()
-        Q, d = wp.eig3(sig)  # stress = Q diag(d) Q^T, eigenvectors in the columns of Q
-        s = -epsilon / (rho * rho)
-        r = vec3(s * wp.max(d[0], Real(0.0)), s * wp.max(d[1], Real(0.0)), s * wp.max(d[2], Real(0.0)))
-        m = Q @ wp.diag(r) @ wp.transpose(Q)
-        return Real(0.5) * (m + wp.transpose(m))
+        a = symmetric64(sig)
+        l = principal_values(a)
+        if l[0] <= wp.float64(0.0):
+            return mat33()
+        eye = wp.identity(n=3, dtype=wp.float64)
+        plus = a
+        if l[1] <= wp.float64(0.0):
+            plus = (l[0] / ((l[0] - l[1]) * (l[0] - l[2]))) * ((a - l[1] * eye) @ (a - l[2] * eye))
+        elif l[2] < wp.float64(0.0):
+            plus = a - (l[2] / ((l[2] - l[0]) * (l[2] - l[1]))) * ((a - l[0] * eye) @ (a - l[1] * eye))
+        m = (wp.float64(-0.5) * wp.float64(epsilon) / (wp.float64(rho) * wp.float64(rho))) * (plus + wp.transpose(plus))
+        return mat33(Real(m[0, 0]), Real(m[0, 1]), Real(m[0, 2]), Real(m[1, 0]), Real(m[1, 1]), Real(m[1, 2]),
+                     Real(m[2, 0]), Real(m[2, 1]), Real(m[2, 2]))
 
     @wp.kernel(module=M)
     def artificial_stress(stress: wp.array(dtype=mat33), rho: wp.array(dtype=Real), epsilon: Real,

@@ -178,33 +178,42 @@ def test_elastic_plastic_planar_impact_two_wave_structure():
 
 @pytest.mark.parametrize("precision", PRECISIONS)
 def test_artificial_stress_tensor(precision):
-    """R = Q diag(-eps max(sigma_a, 0)/rho^2) Q^T (Monaghan 2000), for tensile, mixed and purely
-    compressive stresses (the last take the no-eigendecomposition shortcut); fluids get R = 0."""
+    """R = Q diag(-eps max(sigma_a, 0)/rho^2) Q^T (Monaghan 2000) against NumPy's eigh, for random
+    tensile, mixed and purely compressive stresses (the last take the no-eigendecomposition
+    shortcut) and the cases of _principal_cases (one, two and three tensile roots, repeated roots,
+    plane strain, hydrostatic); fluids get R = 0. Tolerance, relative to eps max|sigma_a|/rho^2:
+    float32 2.5e-7 (the float64 value rounded to float32, inputs rounded alike for NumPy);
+    float64 1e-8 (a double root's closed-form error of about 1e-8 p enters R in first order when
+    it sits at zero, as in diag(1, 0, 0))."""
     T = real_types(precision)
     K = strength.build(precision)
     rng = np.random.default_rng(4)
-    n = 24
-    A = rng.normal(size=(n, 3, 3)) * 1e7
+    A = rng.normal(size=(24, 3, 3)) * 1e7
     sigma = 0.5 * (A + A.transpose(0, 2, 1))
     sigma[16:] -= 1e8 * np.eye(3)  # strongly compressive: no positive principal stress
+    sigma = np.concatenate([sigma, _principal_cases(np.random.default_rng(21))[0]]).astype(T.np_dtype)
+    n = len(sigma)
     rho = rng.uniform(2000.0, 3000.0, n)
     eps = 0.3
     mats = [material_params(library_material("basalt"), precision), material_params(library_material("ideal_gas"), precision)]
     mid = np.zeros(n, dtype=np.int32)
-    mid[-1] = 1
+    mid[23] = 1
     out = wp.zeros(n, dtype=T.mat33)
-    wp.launch(K.artificial_stress, dim=n, inputs=[wp.array(sigma.astype(T.np_dtype), dtype=T.mat33),
+    wp.launch(K.artificial_stress, dim=n, inputs=[wp.array(sigma, dtype=T.mat33),
                                                    wp.array(rho.astype(T.np_dtype), dtype=T.Real), T.Real(eps),
                                                    wp.array(mid, dtype=wp.int32),
                                                    wp.array(mats, dtype=T.MaterialParams)], outputs=[out])
     got = out.numpy().astype(float)
-    d, Q = np.linalg.eigh(sigma.astype(T.np_dtype).astype(float))
+    d, Q = np.linalg.eigh(sigma.astype(float))
     want = np.einsum("iab,ib,icb->iac", Q, -eps * np.maximum(d, 0.0) / rho[:, None] ** 2, Q)
-    want[-1] = 0.0
-    scale = np.max(np.abs(want))
-    tol = 1e-5 if precision == "float32" else 1e-10  # Jacobi eigensolver accuracy
-    assert np.max(np.abs(got - want)) <= tol * scale
-    assert np.all(got[16:] == 0.0)
+    want[23] = 0.0
+    scale = eps * np.max(np.abs(d), axis=1) / rho ** 2
+    tol = 2.5e-7 if precision == "float32" else 1e-8
+    assert np.all(np.max(np.abs(got - want), axis=(1, 2)) <= tol * scale)
+    assert np.all(got[16:24] == 0.0)
+    assert np.array_equal(got, got.transpose(0, 2, 1))
+    tensile = (d > 0).sum(axis=1)
+    assert all(np.sum(tensile == k) >= 4 for k in (0, 1, 2, 3))  # every branch is exercised
 
 
 @functools.cache
