@@ -1,16 +1,97 @@
 #!/usr/bin/env bash
-# One GPU session (see benchmarks/RESULTS.md): the test suite on CUDA, the device benchmark and
-# the GPU-scale cases, each bounded in time, results written to $OUT as they come.
-# Usage (on the device machine, after Warp is installed): bash benchmarks/gpu_session.sh SECONDS
-budget=${1:-480}
+# One GPU session (benchmarks/RESULTS.md, "How to run these on the device machine"): what is most
+# worth a scarce GPU first, each run bounded in time, everything written under $OUT/r as it comes
+# and tarred to $OUT/results.tgz at the end (also when a run is cut off).
+#
+# Usage (device machine, project root; Warp installed under /root/site as in RESULTS.md):
+#   bash benchmarks/gpu_session.sh [install+]MODES SECONDS
+# MODES, joined by '+', in this order whatever the order given:
+#   install  the third part of the Warp wheel and the small wheels (.whl/, ../shared/device/prepare-warp.sh)
+#   perf     bench_devices at 1e6 float32: the defaults, then SPHWARP_LIST_LANES=4 with fast math
+#            (register caps 0, 80, 64), the CUDA tests (pytest -k cuda), float64, and a baseline
+#            package when baseline_src/base_pkg exists (benchmarks/prepare_baseline.sh REV)
+#   sweep    4e6 and 2e7 particles (environment from SWEEP_ENV, e.g. "SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1")
+#   prof     Nsight Compute on the list kernels, PROF_ENV as the environment
+#   tests    the whole suite on CUDA (pytest -n 14)
+#   cases    benchmarks/gpu_cases.py (Nakamura-Fujiwara, Taylor bar, rings, rod)
+# SESSION_DEVICE (default cuda:0) and SESSION_SIZE (default 1e6) let it be tried on a CPU, small.
+mode=${1:-perf}; budget=${2:-480}
 export PYTHONUNBUFFERED=1 RERUN_ANALYTICS=0
 start=$(date +%s)
 left() { echo $(( budget - ($(date +%s) - start) )); }
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt"
-timeout $(( $(left) * 35 / 100 )) python3 -m pytest -q -n 14 -p no:cacheprovider tests/ -rs > "$OUT/pytest_gpu.log" 2>&1
-tail -3 "$OUT/pytest_gpu.log"
-timeout $(( $(left) * 45 / 100 )) python3 benchmarks/bench_devices.py --devices cuda:0 --sizes 1e4,1e5,1e6,4e6,1e7 \
-    --precisions float32,float64 --steps 10 --repeats 5 --out "$OUT/bench.json" > "$OUT/bench.log" 2>&1
-tail -14 "$OUT/bench.log"
-timeout $(( $(left) - 15 )) python3 benchmarks/gpu_cases.py --out "$OUT/cases" --cases nakamura,taylor,rings,rod > "$OUT/cases.log" 2>&1
-tail -12 "$OUT/cases.log"
+R=$OUT/r; mkdir -p "$R"
+log() { echo "[$(( $(date +%s) - start ))s] $*" | tee -a "$R/timeline.txt"; }
+if [[ $mode == *install* ]]; then
+  cp .whl/warp.part02 /root/wp/ && cat /root/wp/warp.part* > "/root/wp/$(cat .whl/WHEEL_NAME)" && \
+  python3 -m pip install -q --no-index --no-deps --target /root/site /root/wp/*.whl .whl/small/*.whl \
+    || { echo "install failed"; exit 1; }
+  log installed
+fi
+export PYTHONPATH=/root/site
+if [[ -z ${SESSION_DEVICE:-} ]]; then  # (a CPU trial uses the package installed here)
+  python3 -m pip install -q --no-index --no-deps --no-build-isolation -e . > "$R/pip.log" 2>&1 || { cat "$R/pip.log"; exit 1; }
+fi
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv > "$R/gpu.txt"
+cat "$R/gpu.txt"
+trap 'tar -czf "$OUT/results.tgz" -C "$OUT" r' EXIT
+
+# bench NAME CAP_SECONDS [VAR=VALUE ...] -- bench_devices arguments
+bench() {
+  local name=$1 cap=$2; shift 2
+  local envs=()
+  while [[ $1 != -- ]]; do envs+=("$1"); shift; done; shift
+  local t; t=$(( $(left) - 20 )); (( t > cap )) && t=$cap
+  (( t < 30 )) && { log "skip $name (time)"; return; }
+  local script=benchmarks/bench_devices.py pp=/root/site
+  if [[ $name == base* ]]; then
+    [[ -d baseline_src/base_pkg ]] || { log "skip $name (no baseline_src/base_pkg)"; return; }
+    script=baseline_src/base_pkg/benchmarks/bench_devices.py; pp=$PWD/baseline_src/base_pkg:/root/site
+  fi
+  log "start $name (limit $t s)"
+  env "${envs[@]}" PYTHONPATH="$pp" timeout "$t" python3 "$script" --devices "${SESSION_DEVICE:-cuda:0}" "$@" --out "$R/$name.json" > "$R/$name.log" 2>&1
+  log "end $name rc=$?"; grep -E "^\|" "$R/$name.log" | tail -2
+}
+B1="--sizes ${SESSION_SIZE:-1e6} --precisions float32 --steps 10 --repeats 5"
+L4="SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1"
+if [[ $mode == *perf* ]]; then
+  bench defaults 150 -- $B1
+  bench lanes4_fastmath 120 $L4 -- $B1
+  t=$(( $(left) - 60 )); (( t > 170 )) && t=170
+  if (( t > 40 )); then
+    log "start CUDA tests (limit $t s)"
+    timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/ -k cuda --ignore=tests/test_gpu_cases.py > "$R/pytest_cuda.log" 2>&1
+    log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cuda.log"
+  fi
+  bench lanes4_fastmath_reg80 120 $L4 SPHWARP_PAIR_MAX_REGISTERS=80 -- $B1
+  bench base_defaults 150 -- $B1
+  bench float64 120 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
+  bench lanes4_fastmath_reg64 120 $L4 SPHWARP_PAIR_MAX_REGISTERS=64 -- $B1
+  bench base_lanes4_fastmath 120 $L4 -- $B1
+fi
+if [[ $mode == *sweep* ]]; then
+  # shellcheck disable=SC2086
+  bench sweep 400 ${SWEEP_ENV:-} -- --sizes 4e6,2e7 --precisions float32 --steps 5 --repeats 3
+fi
+if [[ $mode == *prof* ]]; then
+  t=$(( $(left) - 20 )); (( t > 300 )) && t=300
+  log "start ncu (${PROF_ENV:-defaults})"
+  # shellcheck disable=SC2086
+  env ${PROF_ENV:-} timeout $t ncu --clock-control none \
+    -k regex:"momentum_energy_list|velocity_gradient_list|update_particles|build_neighbor_list|pack_neighbours" \
+    --launch-skip 6 --launch-count 10 --section SpeedOfLight --section Occupancy --section LaunchStats \
+    --section WarpStateStats python3 benchmarks/profile_step.py --size 1e6 --steps 8 > "$R/ncu.txt" 2>&1
+  log "end ncu rc=$?"; grep -E "momentum_energy_list|velocity_gradient_list|Duration|Achieved Occupancy|Registers Per" "$R/ncu.txt" | head -30
+fi
+if [[ $mode == *tests* ]]; then
+  t=$(( $(left) - 20 ))
+  log "start the suite on CUDA (limit $t s)"
+  timeout $t python3 -m pytest -q -n 14 -p no:cacheprovider tests/ -rs > "$R/pytest_gpu.log" 2>&1
+  log "end suite rc=$?"; tail -3 "$R/pytest_gpu.log"
+fi
+if [[ $mode == *cases* ]]; then
+  t=$(( $(left) - 15 ))
+  log "start gpu_cases (limit $t s)"
+  timeout $t python3 benchmarks/gpu_cases.py --out "$R/cases" --cases nakamura,taylor,rings,rod > "$R/cases.log" 2>&1
+  log "end gpu_cases rc=$?"; tail -12 "$R/cases.log"
+fi
+log done
