@@ -113,17 +113,27 @@ def build(precision: str) -> SimpleNamespace:
         cos(3 phi) = det((a - q I)/p)/2, 0 <= phi <= pi/3), in float64: accurate to about
         1e-15 |a| for a simple root and to about 1e-8 p for a double one (the arccosine's slope at
         +-1), several times cheaper than the Jacobi eigensolver (wp.eig3)."""
+        # squares and cubes of entries below 1e-100 (float64 stresses far ahead of a wave) would
+        # underflow: such a matrix is taken in units of its largest entry
+        scale = wp.float64(1.0)
+        top = wp.max(wp.max(wp.max(wp.abs(a[0, 0]), wp.abs(a[1, 1])), wp.max(wp.abs(a[2, 2]), wp.abs(a[0, 1]))),
+                     wp.max(wp.abs(a[0, 2]), wp.abs(a[1, 2])))
+        if top <= wp.float64(0.0):
+            return wp.vec3d()
+        if top < wp.float64(1e-100) or top > wp.float64(1e100):
+            scale = top
+            a = a * (wp.float64(1.0) / top)
         q = wp.trace(a) / wp.float64(3.0)
         b = a - q * wp.identity(n=3, dtype=wp.float64)
         p2 = wp.ddot(b, b)
         if p2 <= wp.float64(0.0):
-            return wp.vec3d(q, q, q)  # a multiple of the identity
+            return scale * wp.vec3d(q, q, q)  # a multiple of the identity
         p = wp.sqrt(p2 / wp.float64(6.0))
-        r = wp.clamp(wp.determinant(b) / (wp.float64(2.0) * p * p * p), wp.float64(-1.0), wp.float64(1.0))
+        r = wp.clamp(wp.float64(0.5) * wp.determinant(b * (wp.float64(1.0) / p)), wp.float64(-1.0), wp.float64(1.0))
         phi = wp.acos(r) / wp.float64(3.0)
         l0 = q + wp.float64(2.0) * p * wp.cos(phi)
         l2 = q + wp.float64(2.0) * p * wp.cos(phi + wp.float64(2.0943951023931957))  # + 2 pi / 3
-        return wp.vec3d(l0, wp.float64(3.0) * q - l0 - l2, l2)
+        return scale * wp.vec3d(l0, wp.float64(3.0) * q - l0 - l2, l2)
 
     @wp.func(module=M)
     def max_principal(a: mat33) -> Real:
@@ -150,13 +160,20 @@ def build(precision: str) -> SimpleNamespace:
         l = principal_values(a)
         if l[0] <= wp.float64(0.0):
             return mat33()
+        # products of roots below 1e-100 would underflow: then in units of the largest |root|
+        scale = wp.float64(1.0)
+        top = wp.max(l[0], -l[2])
+        if top < wp.float64(1e-100) or top > wp.float64(1e100):
+            scale = top
+            a = a * (wp.float64(1.0) / top)
+            l = l * (wp.float64(1.0) / top)
         eye = wp.identity(n=3, dtype=wp.float64)
         plus = a
         if l[1] <= wp.float64(0.0):
             plus = (l[0] / ((l[0] - l[1]) * (l[0] - l[2]))) * ((a - l[1] * eye) @ (a - l[2] * eye))
         elif l[2] < wp.float64(0.0):
             plus = a - (l[2] / ((l[2] - l[0]) * (l[2] - l[1]))) * ((a - l[0] * eye) @ (a - l[1] * eye))
-        m = (wp.float64(-0.5) * wp.float64(epsilon) / (wp.float64(rho) * wp.float64(rho))) * (plus + wp.transpose(plus))
+        m = (wp.float64(-0.5) * wp.float64(epsilon) * scale / (wp.float64(rho) * wp.float64(rho))) * (plus + wp.transpose(plus))
         return mat33(Real(m[0, 0]), Real(m[0, 1]), Real(m[0, 2]), Real(m[1, 0]), Real(m[1, 1]), Real(m[1, 2]),
                      Real(m[2, 0]), Real(m[2, 1]), Real(m[2, 2]))
 

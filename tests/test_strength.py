@@ -181,7 +181,8 @@ def test_artificial_stress_tensor(precision):
     """R = Q diag(-eps max(sigma_a, 0)/rho^2) Q^T (Monaghan 2000) against NumPy's eigh, for random
     tensile, mixed and purely compressive stresses (the last take the no-eigendecomposition
     shortcut) and the cases of _principal_cases (one, two and three tensile roots, repeated roots,
-    plane strain, hydrostatic); fluids get R = 0. Tolerance, relative to eps max|sigma_a|/rho^2:
+    plane strain, hydrostatic), also at 1e-200 Pa (float64; 1e-25 in float32), where products of
+    roots would underflow unless scaled; fluids get R = 0. Tolerance, relative to eps max|sigma_a|/rho^2:
     float32 2.5e-7 (the float64 value rounded to float32, inputs rounded alike for NumPy);
     float64 1e-8 (a double root's closed-form error of about 1e-8 p enters R in first order when
     it sits at zero, as in diag(1, 0, 0))."""
@@ -191,7 +192,9 @@ def test_artificial_stress_tensor(precision):
     A = rng.normal(size=(24, 3, 3)) * 1e7
     sigma = 0.5 * (A + A.transpose(0, 2, 1))
     sigma[16:] -= 1e8 * np.eye(3)  # strongly compressive: no positive principal stress
-    sigma = np.concatenate([sigma, _principal_cases(np.random.default_rng(21))[0]]).astype(T.np_dtype)
+    cases = _principal_cases(np.random.default_rng(21))[0]
+    tiny = 1e-200 if precision == "float64" else 1e-25  # Pa: a perturbation far ahead of a wave (R stays normal)
+    sigma = np.concatenate([sigma, cases, cases[40:56] / 1e8 * tiny]).astype(T.np_dtype)
     n = len(sigma)
     rho = rng.uniform(2000.0, 3000.0, n)
     eps = 0.3
@@ -209,6 +212,7 @@ def test_artificial_stress_tensor(precision):
     want[23] = 0.0
     scale = eps * np.max(np.abs(d), axis=1) / rho ** 2
     tol = 2.5e-7 if precision == "float32" else 1e-8
+    assert np.all(np.isfinite(got))
     assert np.all(np.max(np.abs(got - want), axis=(1, 2)) <= tol * scale)
     assert np.all(got[16:24] == 0.0)
     assert np.array_equal(got, got.transpose(0, 2, 1))
@@ -252,12 +256,14 @@ def _principal_cases(rng):
 def test_max_principal_matches_the_eigenvalues(precision, device):
     """strength.max_principal (Smith's closed form, in float64) against NumPy's eigvalsh of the
     same rounded matrix, for random, repeated-root, plane-strain, hydrostatic and nearly hydrostatic
-    stresses of 1e-3 to 1e9 Pa. Tolerance: the float32 result is the float64 value rounded, so 1 ulp
-    of |a| (2 ** -23); in float64, 1e-14 |a| where the top root is simple and 3e-8 p where it is
+    stresses of 1e-3 to 1e9 Pa, and the same scaled down to 1e-210 (float64; 1e-30 in float32).
+    Tolerance: the float32 result is the float64 value rounded, so 1 ulp of |a| (2 ** -23); in float64, 1e-14 |a| where the top root is simple and 3e-8 p where it is
     double (the arccosine's slope near -1 turns 1e-16 into 1e-8 of p). tension_bound (Gershgorin) is
     never below the top eigenvalue, and <= 0 for the compressive cases."""
     T = real_types(precision)
     a, p = _principal_cases(np.random.default_rng(21))
+    tiny = 1e-210 if precision == "float64" else 1e-30  # far ahead of a wave: squares would underflow
+    a, p = np.concatenate([a, a * tiny]), np.concatenate([p, p * tiny])
     a = a.astype(T.np_dtype)
     n = len(a)
     top = wp.zeros(n, dtype=T.Real, device=device)
@@ -274,7 +280,7 @@ def test_max_principal_matches_the_eigenvalues(precision, device):
     else:
         tol = 1e-14 * norm + np.where(double_top, 3e-8, 1e-14) * p
     assert np.all(np.abs(got - want) <= tol), np.max(np.abs(got - want) / np.maximum(norm, 1e-300))
-    assert double_top.sum() >= 4  # the repeated-root cases are in
+    assert double_top.sum() >= 8  # the repeated-root cases are in
     b = bound.numpy().astype(float)
     a64 = a.astype(float)
     rows = np.einsum("ikk->ik", a64) + np.abs(a64).sum(axis=2) - np.abs(np.einsum("ikk->ik", a64))
