@@ -311,9 +311,12 @@ def model(size: float, precision: str, card: str, builds_per_step: float = 0.2) 
 
     cfg = st.config
     has_planes = st.model.planes.shape[0] > 0
+    from sphwarp.kernels.types import KERNEL_TYPES
+
+    static = dict(kernel_type=KERNEL_TYPES[cfg.kernel], dimension=cfg.dimension)  # as on CUDA (SPHWARP_STATIC_KERNEL)
     cuda_builds = [momentum_energy.pair_kernels(precision, art=cfg.artificial_stress > 0.0, hourglass=cfg.hourglass > 0.0,
-                                                images=has_planes),
-                   density.gradient_kernels(precision, images=has_planes)]
+                                                images=has_planes, **static),
+                   density.gradient_kernels(precision, images=has_planes, **static)]
     cuda_kernel = {}
     for ns in cuda_builds:
         for k in vars(ns).values():
@@ -331,6 +334,8 @@ def model(size: float, precision: str, card: str, builds_per_step: float = 0.2) 
     rows = []
     for rec in log:
         name = rec["kernel"].func.__name__
+        if rec["kernel"].module.name == "sphwarp.kernels.fpmode":
+            continue  # the CPU's floating-point mode around the step (kernels/fpmode.py): no CUDA launch
         if name.endswith("_images") and not has_planes:
             continue  # the CPU's general build launches it; the CUDA build has no image kernel
         kernel = cuda_kernel.get(name, rec["kernel"])
