@@ -99,46 +99,46 @@ def build(precision: str) -> SimpleNamespace:
         return wp.max(g0, wp.max(g1, g2))
 
     @wp.func(module=M)
-    def symmetric64(a: mat33) -> wp.mat33d:
-        """The symmetric part of ``a`` in float64."""
+    def symmetric64(a: mat33):
+        """(The symmetric part of ``a`` in float64, in units s; s): s = 1 unless the largest entry
+        lies outside [1e-100, 1e100] (float64 stresses far ahead of a wave reach 1e-200), where
+        s is that entry, so that squares and cubes of entries and of eigenvalues (at most 3 times
+        the largest entry) neither underflow nor overflow."""
         a01 = wp.float64(0.5) * (wp.float64(a[0, 1]) + wp.float64(a[1, 0]))
         a02 = wp.float64(0.5) * (wp.float64(a[0, 2]) + wp.float64(a[2, 0]))
         a12 = wp.float64(0.5) * (wp.float64(a[1, 2]) + wp.float64(a[2, 1]))
-        return wp.mat33d(wp.float64(a[0, 0]), a01, a02, a01, wp.float64(a[1, 1]), a12, a02, a12, wp.float64(a[2, 2]))
+        m = wp.mat33d(wp.float64(a[0, 0]), a01, a02, a01, wp.float64(a[1, 1]), a12, a02, a12, wp.float64(a[2, 2]))
+        top = wp.max(wp.max(wp.max(wp.abs(m[0, 0]), wp.abs(m[1, 1])), wp.max(wp.abs(m[2, 2]), wp.abs(a01))),
+                     wp.max(wp.abs(a02), wp.abs(a12)))
+        if top > wp.float64(0.0) and (top < wp.float64(1e-100) or top > wp.float64(1e100)):
+            return m * (wp.float64(1.0) / top), top
+        return m, wp.float64(1.0)
 
     @wp.func(module=M)
     def principal_values(a: wp.mat33d) -> wp.vec3d:
-        """The eigenvalues l0 >= l1 >= l2 of the symmetric ``a`` in closed form (Smith 1961,
-        Commun. ACM 4, 168: q + 2 p cos(phi + 2 pi k/3) with q = tr(a)/3, p = |a - q I|_F / sqrt(6),
+        """The eigenvalues l0 >= l1 >= l2 of the symmetric ``a`` (entries 0 or within 1e-100 to
+        1e100 in magnitude: symmetric64) in closed form (Smith 1961, Commun. ACM 4, 168:
+        q + 2 p cos(phi + 2 pi k/3) with q = tr(a)/3, p = |a - q I|_F / sqrt(6),
         cos(3 phi) = det((a - q I)/p)/2, 0 <= phi <= pi/3), in float64: accurate to about
         1e-15 |a| for a simple root and to about 1e-8 p for a double one (the arccosine's slope at
         +-1), several times cheaper than the Jacobi eigensolver (wp.eig3)."""
-        # squares and cubes of entries below 1e-100 (float64 stresses far ahead of a wave) would
-        # underflow: such a matrix is taken in units of its largest entry
-        scale = wp.float64(1.0)
-        top = wp.max(wp.max(wp.max(wp.abs(a[0, 0]), wp.abs(a[1, 1])), wp.max(wp.abs(a[2, 2]), wp.abs(a[0, 1]))),
-                     wp.max(wp.abs(a[0, 2]), wp.abs(a[1, 2])))
-        if top <= wp.float64(0.0):
-            return wp.vec3d()
-        if top < wp.float64(1e-100) or top > wp.float64(1e100):
-            scale = top
-            a = a * (wp.float64(1.0) / top)
         q = wp.trace(a) / wp.float64(3.0)
         b = a - q * wp.identity(n=3, dtype=wp.float64)
         p2 = wp.ddot(b, b)
         if p2 <= wp.float64(0.0):
-            return scale * wp.vec3d(q, q, q)  # a multiple of the identity
+            return wp.vec3d(q, q, q)  # a multiple of the identity
         p = wp.sqrt(p2 / wp.float64(6.0))
         r = wp.clamp(wp.float64(0.5) * wp.determinant(b * (wp.float64(1.0) / p)), wp.float64(-1.0), wp.float64(1.0))
         phi = wp.acos(r) / wp.float64(3.0)
         l0 = q + wp.float64(2.0) * p * wp.cos(phi)
         l2 = q + wp.float64(2.0) * p * wp.cos(phi + wp.float64(2.0943951023931957))  # + 2 pi / 3
-        return scale * wp.vec3d(l0, wp.float64(3.0) * q - l0 - l2, l2)
+        return wp.vec3d(l0, wp.float64(3.0) * q - l0 - l2, l2)
 
     @wp.func(module=M)
     def max_principal(a: mat33) -> Real:
         """The largest eigenvalue of the symmetric part of ``a`` (principal_values)."""
-        return Real(principal_values(symmetric64(a))[0])
+        m, scale = symmetric64(a)
+        return Real(scale * principal_values(m)[0])
 
     @wp.func(module=M)
     def artificial_stress_of(sig: mat33, rho: Real, epsilon: Real, shear_modulus: Real) -> mat33:
@@ -156,17 +156,10 @@ def build(precision: str) -> SimpleNamespace:
             return mat33()
         if tension_bound(sig) <= Real(0.0):  # no tension: R = 0 without an eigendecomposition
             return mat33()
-        a = symmetric64(sig)
+        a, scale = symmetric64(sig)  # in units where products of roots stay in range
         l = principal_values(a)
         if l[0] <= wp.float64(0.0):
             return mat33()
-        # products of roots below 1e-100 would underflow: then in units of the largest |root|
-        scale = wp.float64(1.0)
-        top = wp.max(l[0], -l[2])
-        if top < wp.float64(1e-100) or top > wp.float64(1e100):
-            scale = top
-            a = a * (wp.float64(1.0) / top)
-            l = l * (wp.float64(1.0) / top)
         eye = wp.identity(n=3, dtype=wp.float64)
         plus = a
         if l[1] <= wp.float64(0.0):

@@ -17,9 +17,10 @@ Units: ``weibull_k`` is per m^3 in every dimension. A 2D (plane-strain) body is 
 slab one lattice spacing thick (V = area x dx) and a 1D body as a rod of cross-section dx^2
 (V = length x dx^2) for the flaw count, so the same material parameters serve all dimensions.
 
-Seeding is vectorised (batches of random draws, a per-particle minimum for first occurrences, one sort of unique keys to group the flaws by particle) and
-reproducible from the scenario's seed: the same seed gives the same flaws on every device
-(the draws are made on the host with NumPy's PCG64).
+Seeding is vectorised (batches of random draws, a per-particle minimum for the first draws, one
+sort of unique keys to group the flaws by particle) and reproducible from the scenario's seed:
+the same seed gives the same flaws on every device (the draws are made on the host with NumPy's
+PCG64).
 """
 
 from __future__ import annotations
