@@ -158,7 +158,10 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
     list_rebuilds = None
     if search == "list":  # list builds per step (when the skin is used up)
         list_rebuilds = (sim.stepper.grid.list_builds() - builds0) / (repeats * steps)
-    stages = stage_breakdown(sim, max(2, steps // 2))
+    # the breakdown's steps: with the list rebuilt every ~12 steps, a pass of a few steps holds one
+    # build or none (a sampling error of a build's cost / steps in the grid column); on CUDA a step
+    # is milliseconds, so 4x the timed steps there
+    stages = stage_breakdown(sim, 4 * steps if d.is_cuda else max(2, steps // 2))
     mem = peak_memory(device)
     diag = sim.diagnostics()
     return {"device": device, "device_name": d.name, "precision": precision, "particles": n,

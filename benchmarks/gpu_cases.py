@@ -106,8 +106,8 @@ def case_taylor(out: Path) -> dict:
         x = sim.field("position")
         face = x[:, 2] < x[:, 2].min() + dx
         r = {"particles": sim.n_particles, "steps": sim.step_count, "wall_s": time.perf_counter() - t0,
-             "length_mm": 1e3 * (x[:, 2].max() + 0.5 * dx),
-             "face_radius_mm": 1e3 * (np.hypot(x[face, 0], x[face, 1]).max() + 0.5 * dx),
+             "length_mm": float(1e3 * (x[:, 2].max() + 0.5 * dx)),
+             "face_radius_mm": float(1e3 * (np.hypot(x[face, 0], x[face, 1]).max() + 0.5 * dx)),
              "max_plastic_strain": float(sim.field("plastic_strain").max())}
         sl = np.abs(x[:, 1]) < 0.6 * dx
         scatter(out / f"taylor_dx{dx * 1e3:.3f}mm.png", x[sl][:, [0, 2]], sim.field("plastic_strain")[sl],
@@ -134,7 +134,7 @@ def case_rod(out: Path) -> dict:
         row = rs.sph_peak(edot, dx, device=DEVICE)
         row["wall_s"] = time.perf_counter() - t0
         rows.append(row)
-        print("rod", json.dumps(row), flush=True)
+        print("rod", json.dumps(row, default=float), flush=True)
     peaks = [r["peak"] for r in rows]
     model = [r["model_peak"] for r in rows]
     fit = lambda p: float(np.polyfit(np.log(rates[1:4]), np.log(p[1:4]), 1)[0])  # noqa: E731
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
             results[name] = {"error": f"{type(err).__name__}: {err}"}
             print(name, "failed:", err, flush=True)
         results[name + "_total_s"] = time.perf_counter() - t0
-        (out / "gpu_cases.json").write_text(json.dumps(results, indent=1))
+        (out / "gpu_cases.json").write_text(json.dumps(results, indent=1, default=float))  # (NumPy scalars)
         np.savez_compressed(out / "fields.npz", **FIELDS)
     return 0
 

@@ -7,6 +7,10 @@
 #   bash benchmarks/gpu_session.sh [install+]MODES SECONDS
 # MODES, joined by '+', in this order whatever the order given:
 #   install  the third part of the Warp wheel and the small wheels (.whl/, ../shared/device/prepare-warp.sh)
+#   perf2    with the CUDA defaults of 2026-12-15 (4 lanes, fast math, 80 registers; stepper.py
+#            CUDA_DEFAULTS): the defaults at 1e6, the CUDA tests, scratch/diag_*.py when present,
+#            float64 with 4 and 1 lanes, cells of half the reach, 8 lanes, the gradient loop at 48
+#            registers, 1e5 particles, the rings and rod cases, then the whole suite
 #   perf     bench_devices at 1e6 float32: the defaults, then SPHWARP_LIST_LANES=4 with fast math
 #            (register caps 0, 80, 64), the CUDA tests (pytest -k cuda), float64, and a baseline
 #            package when baseline_src/base_pkg exists (benchmarks/prepare_baseline.sh REV)
@@ -53,7 +57,7 @@ bench() {
 }
 B1="--sizes ${SESSION_SIZE:-1e6} --precisions float32 --steps 10 --repeats 5"
 L4="SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1"
-if [[ $mode == *perf* ]]; then
+if [[ +$mode+ == *+perf+* ]]; then
   bench defaults 150 -- $B1
   bench lanes4_fastmath 120 $L4 -- $B1
   t=$(( $(left) - 60 )); (( t > 170 )) && t=170
@@ -67,6 +71,36 @@ if [[ $mode == *perf* ]]; then
   bench float64 120 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
   bench lanes4_fastmath_reg64 120 $L4 SPHWARP_PAIR_MAX_REGISTERS=64 -- $B1
   bench base_lanes4_fastmath 120 $L4 -- $B1
+fi
+if [[ +$mode+ == *+perf2+* ]]; then
+  bench defaults 120 -- $B1
+  t=$(( $(left) - 60 )); (( t > 170 )) && t=170
+  log "start CUDA tests (limit $t s)"
+  timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/ -k cuda --ignore=tests/test_gpu_cases.py > "$R/pytest_cuda.log" 2>&1
+  log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cuda.log"
+  for f in scratch/diag_*.py; do
+    [[ -f $f ]] || continue
+    log "start $f"; timeout 120 python3 "$f" > "$R/$(basename "$f" .py).log" 2>&1; log "end $f rc=$?"
+    tail -8 "$R/$(basename "$f" .py).log"
+  done
+  bench float64 100 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
+  bench float64_lanes1 100 SPHWARP_LIST_LANES=1 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
+  bench half_cells 100 -- $B1 --cell-fractions 0.5
+  bench lanes8 100 SPHWARP_LIST_LANES=8 -- $B1
+  bench gradient48 100 SPHWARP_GRADIENT_MAX_REGISTERS=48 -- $B1
+  bench small 100 -- --sizes 1e5 --precisions float32 --steps 10 --repeats 5
+  t=$(( $(left) - 20 )); (( t > 150 )) && t=150
+  if (( t > 40 )); then
+    log "start gpu_cases rings,rod (limit $t s)"
+    timeout $t python3 benchmarks/gpu_cases.py --out "$R/cases" --cases rings,rod > "$R/cases.log" 2>&1
+    log "end gpu_cases rc=$?"; grep -E "^(rings|rod)" "$R/cases.log" | cut -c1-400
+  fi
+  t=$(( $(left) - 15 ))
+  if (( t > 60 )); then
+    log "start the suite on CUDA (limit $t s)"
+    timeout $t python3 -m pytest -q -n 14 -p no:cacheprovider tests/ -rs > "$R/pytest_gpu.log" 2>&1
+    log "end suite rc=$?"; tail -3 "$R/pytest_gpu.log"
+  fi
 fi
 if [[ $mode == *sweep* ]]; then
   # shellcheck disable=SC2086

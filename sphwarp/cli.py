@@ -8,6 +8,7 @@ when interrupted (SIGINT/SIGTERM: a checkpoint is written first; ``resume`` cont
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import sys
 import time
@@ -90,6 +91,9 @@ def cmd_run(args) -> int:
 
     scenario = load_scenario(args.scenario, args.overrides)
     out = Path(args.out) if args.out else Path("runs") / scenario.simulation.name
+    if args.viewer != "none" and importlib.util.find_spec("rerun") is None:  # before any work is done
+        return _fail(f"--viewer {args.viewer} needs rerun-sdk, which is not installed here "
+                     "(pip install rerun-sdk); without --viewer the run needs nothing more", EXIT_INPUT)
     check_output_folder(out, args.overwrite)  # before any work is done
     t0 = time.perf_counter()
     sim = _new_simulation(scenario, args.device)

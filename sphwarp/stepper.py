@@ -88,17 +88,31 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
     return float(np.sum(fn * rdw) / np.sum(rdw))
 
 
-def cuda_tuning() -> dict:
-    """Launch settings of the pair loops on CUDA, from the environment (for benchmarks/):
+#: The pair loops' CUDA settings where the environment names none, timed on the H100 (benchmarks/
+#: RESULTS.md, "The CUDA defaults", a0f3886, 3D bullet at 1e6 in float32: 3.82 ms per step with one
+#: thread per list row, IEEE division and the compiler's register count; 3.11 ms with 4 lanes and
+#: fast math; 2.74 ms with the momentum loop also capped at 80 registers, 2.85 at 64). The cap is for
+#: float32 only: float64 values take two registers each and would spill under it.
+CUDA_DEFAULTS = {"lanes": 4, "fast_math": 1}
+CUDA_DEFAULTS_FLOAT32 = {"max_registers": 80}
+
+
+def cuda_tuning(precision: str = "float32") -> dict:
+    """Launch settings of the pair loops on CUDA: ``CUDA_DEFAULTS`` (and ``CUDA_DEFAULTS_FLOAT32``),
+    each overridden by its environment variable (for benchmarks/):
     ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256), ``SPHWARP_PAIR_MAX_REGISTERS`` and
     ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
-    list kernels; default: the compiler's choice), ``SPHWARP_LIST_LANES`` (threads per list row of
-    both list kernels, a power of two up to 32, kernels/lanes.py; default 1),
-    ``SPHWARP_FAST_MATH`` (1: the pair kernels compiled with approximate float32 division and
-    square root; default 0), ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and
-    the dimension at run time, as on the CPU; default 1, fixed at compile time)."""
-    out = {}
+    list kernels; 0: the compiler's choice; default 80 for the momentum loop in float32, else the
+    compiler's choice), ``SPHWARP_LIST_LANES`` (threads per list row of both list kernels, a power
+    of two up to 32, kernels/lanes.py; default 4), ``SPHWARP_FAST_MATH`` (1: the pair kernels
+    compiled with approximate float32 division and square root, 2 ulps instead of 0.5; default 1),
+    ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and the dimension at run time,
+    as on the CPU; default 1, fixed at compile time)."""
+    out = dict(CUDA_DEFAULTS)
+    if precision == "float32":
+        out.update(CUDA_DEFAULTS_FLOAT32)
     switches = ("fast_math", "static_kernel")
+    caps = ("max_registers", "gradient_max_registers")
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
                       ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES"),
                       ("fast_math", "SPHWARP_FAST_MATH"), ("static_kernel", "SPHWARP_STATIC_KERNEL")):
@@ -108,11 +122,14 @@ def cuda_tuning() -> dict:
                 out[key] = int(value)
             except ValueError:
                 raise ValueError(f"environment variable {name}={value!r}: not an integer") from None
-            if out[key] <= 0 and key not in switches:
-                raise ValueError(f"environment variable {name}={value!r}: must be positive")
-    if "lanes" in out and not lanes_kernels.valid(out["lanes"]):
+            if (key in caps and out[key] < 0) or (out[key] <= 0 and key not in switches + caps):
+                raise ValueError(f"environment variable {name}={value!r}: must be positive"
+                                 + (" (or 0: the compiler's choice)" if key in caps else ""))
+            if key in caps and out[key] == 0:
+                del out[key]
+    if not lanes_kernels.valid(out["lanes"]):
         raise ValueError(f"environment variable SPHWARP_LIST_LANES={out['lanes']}: must be 1, 2, 4, 8, 16 or 32")
-    if out.get("lanes", 1) > 1 and out.get("block_dim", 256) % 32 != 0:
+    if out["lanes"] > 1 and out.get("block_dim", 256) % 32 != 0:
         raise ValueError(f"environment variable SPHWARP_PAIR_BLOCK_DIM={out['block_dim']}: must be a multiple of 32 "
                          "with SPHWARP_LIST_LANES > 1 (a row's lanes share a warp)")
     return out
@@ -136,7 +153,7 @@ class Stepper:
         # run, so each precision compiles once.
         cuda = wp.get_device(self.device).is_cuda
         has_planes = model.planes.shape[0] > 0
-        tuning = cuda_tuning() if cuda else {}
+        tuning = cuda_tuning(precision) if cuda else {}
         self.pair_block_dim = tuning.get("block_dim", 256)
         self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
         fast_math = bool(tuning.get("fast_math", 0))

@@ -129,12 +129,25 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     for name in ("SPHWARP_PAIR_BLOCK_DIM", "SPHWARP_PAIR_MAX_REGISTERS", "SPHWARP_GRADIENT_MAX_REGISTERS",
                  "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL"):
         monkeypatch.delenv(name, raising=False)
-    assert cuda_tuning() == {}
-    monkeypatch.setenv("SPHWARP_LIST_LANES", "4")
+    # the defaults timed on the H100 (benchmarks/RESULTS.md, "The CUDA defaults")
+    assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80}
+    assert cuda_tuning("float64") == {"lanes": 4, "fast_math": 1}  # no cap: doubles take two registers
+    monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
     monkeypatch.setenv("SPHWARP_STATIC_KERNEL", "0")
-    assert cuda_tuning() == {"lanes": 4, "block_dim": 128, "fast_math": 0, "static_kernel": 0}
+    monkeypatch.setenv("SPHWARP_PAIR_MAX_REGISTERS", "0")  # the compiler's choice
+    monkeypatch.setenv("SPHWARP_GRADIENT_MAX_REGISTERS", "64")
+    assert cuda_tuning() == {"lanes": 1, "block_dim": 128, "fast_math": 0, "static_kernel": 0,
+                             "gradient_max_registers": 64}
+    monkeypatch.setenv("SPHWARP_PAIR_MAX_REGISTERS", "-8")
+    with pytest.raises(ValueError, match="SPHWARP_PAIR_MAX_REGISTERS='-8': must be positive"):
+        cuda_tuning()
+    monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "0")
+    monkeypatch.delenv("SPHWARP_PAIR_MAX_REGISTERS")
+    with pytest.raises(ValueError, match="SPHWARP_PAIR_BLOCK_DIM='0': must be positive"):
+        cuda_tuning()
+    monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     for value, match in (("3", "SPHWARP_LIST_LANES=3"), ("x", "not an integer"), ("64", "SPHWARP_LIST_LANES=64")):
         monkeypatch.setenv("SPHWARP_LIST_LANES", value)
         with pytest.raises(ValueError, match=match):

@@ -192,11 +192,20 @@ class System:
         if neighbors != "grid":
             g.build_list(x, self.arr("h"), self.h_max_array())
             if neighbors == "short":  # room for fewer than the largest count: those particles scan
-                largest = g.largest_count()
                 counts = g.counts()
-                g._allocate(largest - lanes)  # (rounded up to a multiple of lanes: below largest)
+                # the capacity is a multiple of the lanes (NeighborGrid._allocate): the largest one
+                # below the largest count, so that some rows overflow; rows that fit exist where a
+                # multiple of the lanes lies in [smallest, largest) count (always for one lane; not
+                # for 4 lanes and counts 9 to 11, or 8 lanes and counts up to 5 in 1D, where every
+                # row overflows and the kernels read the grid for all of them)
+                room = lanes * ((int(counts.max()) - 1) // lanes)
+                if room == 0:
+                    pytest.skip(f"{lanes} lanes need room for {lanes} entries a row; no row here has more "
+                                f"than {counts.max()}, so none can overflow")
+                g._allocate(room)
                 g.build_list(x, self.arr("h"), self.h_max_array())
-                assert (counts > g.capacity).any() and (counts <= g.capacity).any()
+                assert g.capacity == room and (counts > room).any()
+                assert (counts <= room).any() == (room >= counts.min())
             args.update(g.list_args())
         return g, x, args
 

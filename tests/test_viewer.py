@@ -1,5 +1,6 @@
 """The rerun viewer: colour fields, a recording read back, the spawn fallback, the web viewer."""
 
+import importlib.util
 import os
 import queue
 import shutil
@@ -20,6 +21,11 @@ from sphwarp import Simulation  # noqa: E402
 from sphwarp.output.diagnostics import read_diagnostics  # noqa: E402
 from sphwarp.output.viewer import (CATEGORICAL, COLOR_FIELDS, MODES, RerunViewer, color_values,  # noqa: E402
                                    colormap, default_color_by)
+
+#: The tests that record, spawn or serve a viewer need rerun-sdk (a dependency of the package, but
+#: a machine may lack it, as the GPU machine does: it is too large to carry there); the colour
+#: maps and the TOML keys are tested without it.
+needs_rerun = pytest.mark.skipif(importlib.util.find_spec("rerun") is None, reason="needs rerun-sdk")
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANAR = ROOT / "scenarios" / "planar_impact.toml"
@@ -96,6 +102,7 @@ def test_colour_fields():
         RerunViewer("rrd", color_by="temperature")
 
 
+@needs_rerun
 def test_recording_reads_back(tmp_path):
     """A 1D run recorded to .rrd: one particle frame per logged step, 600 particles, energies."""
     sim = Simulation.from_file(PLANAR, overrides=["simulation.t_end=2e-7", "simulation.output_interval=1e-7"],
@@ -125,6 +132,7 @@ def test_recording_reads_back(tmp_path):
     assert "pressure [Pa]" in entity_rows(tmp_path / "run.rrd", "/legend")[-1][1]["TextDocument:text"][0]
 
 
+@needs_rerun
 def test_2d_recording_by_material_every_n_steps(tmp_path):
     import tomllib
 
@@ -145,6 +153,7 @@ def test_2d_recording_by_material_every_n_steps(tmp_path):
     assert np.array(frames[0][1]["Points2D:positions"]).shape == (sim.n_particles, 2)
 
 
+@needs_rerun
 def test_run_command_with_viewer_prints_wall_time_estimate(tmp_path, capsys):
     from sphwarp.cli import main
 
@@ -160,11 +169,28 @@ def test_run_command_with_viewer_prints_wall_time_estimate(tmp_path, capsys):
     assert "velocity [m/s]" in legend
 
 
+def test_run_with_viewer_without_rerun_says_what_is_missing(tmp_path, capsys, monkeypatch):
+    """Where rerun-sdk is not installed, ``run --viewer ...`` stops before any work (no output
+    folder made) with exit status 2 and says which package to install, not a traceback."""
+    import importlib.util as util
+
+    from sphwarp.cli import main
+
+    real = util.find_spec
+    monkeypatch.setattr(util, "find_spec", lambda name, *a, **k: None if name == "rerun" else real(name, *a, **k))
+    out = tmp_path / "run"
+    assert main(["run", str(PLANAR), "--out", str(out), "--device", "cpu", "--viewer", "web"]) == 2
+    err = capsys.readouterr().err
+    assert "--viewer web needs rerun-sdk" in err and "pip install rerun-sdk" in err
+    assert not out.exists()
+
+
 def sphwarp_cli(*args, env=None, **kw):
     return subprocess.run([sys.executable, "-m", "sphwarp", *args], cwd=ROOT, capture_output=True, text=True,
                           timeout=300, env=env, **kw)
 
 
+@needs_rerun
 def test_spawn_without_display_records_instead(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     out = tmp_path / "run"
@@ -223,6 +249,7 @@ def web_run(tmp_path_factory):
             pytest.fail("the web viewer did not stop on Ctrl-C")
 
 
+@needs_rerun
 def test_web_viewer_answers(web_run):
     proc, url, lines = web_run
     assert url.startswith("http://localhost:") and "?url=rerun" in url
@@ -239,6 +266,7 @@ def test_web_viewer_answers(web_run):
     assert "keeps serving" in text and proc.poll() is None
 
 
+@needs_rerun
 @pytest.mark.skipif(_chromium() is None, reason="needs Chromium and the playwright package")
 def test_web_viewer_screenshot_shows_particles(web_run, tmp_path):
     """Headless Chromium renders the viewer; both materials' colours cover part of the picture."""
