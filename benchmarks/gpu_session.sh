@@ -11,6 +11,8 @@
 #            CUDA_DEFAULTS): the defaults at 1e6, the CUDA tests, scratch/diag_*.py when present,
 #            float64 with 4 and 1 lanes, cells of half the reach, 8 lanes, the gradient loop at 48
 #            registers, 1e5 particles, the rings and rod cases, then the whole suite
+#   check    the defaults at 1e6 in float32 and float64, scratch/diag_*.py when present, the CUDA
+#            tests, the rod case
 #   perf     bench_devices at 1e6 float32: the defaults, then SPHWARP_LIST_LANES=4 with fast math
 #            (register caps 0, 80, 64), the CUDA tests (pytest -k cuda), float64, and a baseline
 #            package when baseline_src/base_pkg exists (benchmarks/prepare_baseline.sh REV)
@@ -71,6 +73,29 @@ if [[ +$mode+ == *+perf+* ]]; then
   bench float64 120 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
   bench lanes4_fastmath_reg64 120 $L4 SPHWARP_PAIR_MAX_REGISTERS=64 -- $B1
   bench base_lanes4_fastmath 120 $L4 -- $B1
+fi
+cuda_tests() {
+  local t; t=$(( $(left) - 60 )); (( t > 170 )) && t=170
+  log "start CUDA tests (limit $t s)"
+  timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/ -k cuda --ignore=tests/test_gpu_cases.py > "$R/pytest_cuda.log" 2>&1
+  log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cuda.log"
+}
+diagnostics() {
+  for f in scratch/diag_*.py; do
+    [[ -f $f ]] || continue
+    log "start $f"; timeout 120 python3 "$f" > "$R/$(basename "$f" .py).log" 2>&1; log "end $f rc=$?"
+    tail -8 "$R/$(basename "$f" .py).log"
+  done
+}
+if [[ +$mode+ == *+check+* ]]; then
+  bench defaults 120 -- $B1
+  bench float64 100 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
+  diagnostics
+  cuda_tests
+  t=$(( $(left) - 20 )); (( t > 100 )) && t=100
+  log "start gpu_cases rod (limit $t s)"
+  timeout $t python3 benchmarks/gpu_cases.py --out "$R/cases" --cases rod > "$R/cases.log" 2>&1
+  log "end gpu_cases rc=$?"; grep -E "^rod" "$R/cases.log" | cut -c1-300
 fi
 if [[ +$mode+ == *+perf2+* ]]; then
   bench defaults 120 -- $B1

@@ -340,7 +340,8 @@ def sph_peak(edot, dx, n_samples=120, extra=(), device="cpu", t_factor=4.0, flaw
     tp = theory(edot, dx, 4e35, 9.0, n_tot)["t_peak"]
     t_end = t_factor * tp
     ov = [f"bodies.{i}.velocity.gradient={g}" for i in range(3)] + [f"bodies.{i}.dx={dx}" for i in range(3)] + [
-        f"simulation.t_end={t_end}", f"simulation.dt_max={tp / 60}"] + list(extra)
+        f"simulation.t_end={t_end}", f"simulation.output_interval={t_end}",  # (no files written here)
+        f"simulation.dt_max={tp / 60}"] + list(extra)
     if flaw_factor != 1.0:
         ov.append(f"materials.brittle_basalt.flaw_factor={flaw_factor}")
     sim = Simulation.from_file(ROOT / "scenarios/tensile_rod.toml", device=device, overrides=ov)

@@ -66,6 +66,7 @@ class NeighborGrid:
         dtype = wp.float32 if precision == "float32" else wp.float64
         self.device = device
         self.n = n
+        self._hash_grid_args = (dims, dtype)
         self.grid = wp.HashGrid(*dims, device=device, dtype=dtype)
         self.grid.reserve(n)
         self.cell_size = float(cell_size)
@@ -108,6 +109,14 @@ class NeighborGrid:
     def nbytes(self) -> int:
         """Device bytes of the neighbour list (entries and counts)."""
         return 4 * (self.capacity * self.n + self.n + 1)
+
+    def renew_hash_grid(self) -> None:
+        """A new ``wp.HashGrid`` (same cells) in place of one whose build was captured into a CUDA
+        graph that failed to instantiate (sphwarp/simulation.py ``conditional_grid_build_works``);
+        the next ``build`` fills it. The list and its counts are kept."""
+        dims, dtype = self._hash_grid_args
+        self.grid = wp.HashGrid(*dims, device=self.device, dtype=dtype)
+        self.grid.reserve(self.n)
 
     def build(self, positions: wp.array) -> None:
         """The hash grid only."""

@@ -58,6 +58,42 @@ def _instantiate(graph) -> None:
     graph.graph_exec = exec_
 
 
+_CONDITIONAL_GRID_BUILD: dict[str, bool] = {}
+
+
+def conditional_grid_build_works(device) -> bool:
+    """Whether a CUDA graph with a hash-grid build inside a conditional node (``wp.capture_if``,
+    the stepper's grid skip) instantiates and runs on ``device``; tried once per device on a
+    throwaway grid of 64 points, before any simulation's graph is captured.
+
+    Why a probe and not a fallback after the real capture: on an H100 with driver 580 and Warp
+    1.19 the graph fails to instantiate ("invalid argument"), and a grid whose build was captured
+    into the failed graph then sorts with a stale radix-sort buffer ("Failed to acquire radix sort
+    buffer"): the recaptured run went on with a wrong neighbour grid (40 steps of the colliding
+    blocks gained 35 % energy, benchmarks/RESULTS.md). A new grid after the failure is not
+    affected, so the probe's grid takes the failure instead of the simulation's."""
+    d = wp.get_device(device)
+    key = str(d)
+    if key not in _CONDITIONAL_GRID_BUILD:
+        ok = bool(d.is_cuda and wp.is_conditional_graph_supported())
+        if ok:
+            points = wp.array(np.random.default_rng(0).random((64, 3)), dtype=wp.vec3, device=d)
+            flag = wp.ones(1, dtype=wp.int32, device=d)
+            grid = wp.HashGrid(4, 4, 4, device=d)
+            grid.build(points, 0.25)  # built once outside the graph, as a simulation's first evaluation does
+            try:
+                with wp.ScopedCapture(device=d) as capture:
+                    wp.capture_if(flag, on_true=grid.build, points=points, radius=0.25)
+                _instantiate(capture.graph)
+                wp.capture_launch(capture.graph)
+                wp.synchronize_device(d)
+            except Exception:  # noqa: BLE001  (any failure: build the grid at every evaluation)
+                ok = False
+            wp.synchronize_device(d)
+        _CONDITIONAL_GRID_BUILD[key] = ok
+    return _CONDITIONAL_GRID_BUILD[key]
+
+
 class SimulationError(RuntimeError):
     """A run that cannot go on (unstable, NaN); the message says why and where.
 
@@ -149,6 +185,11 @@ class Simulation:
             neighbor_skin=sph.neighbor_skin, cell_fraction=sph.cell_fraction,
             dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
+        if self.stepper.skip_grid and self.device.is_cuda and not conditional_grid_build_works(self.device):
+            warnings.warn(f"{self.device.alias}: a CUDA graph with the hash-grid build in a conditional node does not "
+                          "instantiate here; the grid is built at every evaluation (SPHWARP_SKIP_GRID ignored)",
+                          RuntimeWarning, stacklevel=2)
+            self.stepper.skip_grid = False
         self.clock = Clock(self.precision, self.device)
         self._states = (self.state, State(self.n_particles, self.precision, self.device))
         self.clock.set(t_stop=sim.t_end)
@@ -384,10 +425,14 @@ class Simulation:
             except RuntimeError as err:
                 if not self.stepper.skip_grid:
                     raise
-                # a driver without conditional graph nodes for the grid build: build it always
+                # a driver without conditional graph nodes for the grid build (which the probe at
+                # construction, conditional_grid_build_works, did not catch): build it always, in a
+                # new hash grid (the failed capture leaves the old one sorting with a stale buffer)
                 warnings.warn(f"CUDA graph with a conditional grid build failed ({err}); the hash grid is "
                               "built at every evaluation instead", RuntimeWarning, stacklevel=2)
+                wp.synchronize_device(self.device)
                 self.stepper.skip_grid = False
+                self.stepper.grid.renew_hash_grid()
                 graphs[key] = self._capture_step_pair(a, b)
         return graphs[key]
 

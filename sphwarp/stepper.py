@@ -89,12 +89,13 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
 
 
 #: The pair loops' CUDA settings where the environment names none, timed on the H100 (benchmarks/
-#: RESULTS.md, "The CUDA defaults", a0f3886, 3D bullet at 1e6 in float32: 3.82 ms per step with one
-#: thread per list row, IEEE division and the compiler's register count; 3.11 ms with 4 lanes and
-#: fast math; 2.74 ms with the momentum loop also capped at 80 registers, 2.85 at 64). The cap is for
-#: float32 only: float64 values take two registers each and would spill under it.
-CUDA_DEFAULTS = {"lanes": 4, "fast_math": 1}
-CUDA_DEFAULTS_FLOAT32 = {"max_registers": 80}
+#: RESULTS.md, "The CUDA defaults", 3D bullet at 1e6): float32 3.82 ms per step with one thread per
+#: list row, IEEE division and the compiler's register counts; 3.11 ms with 4 lanes and fast math;
+#: 2.74 with the momentum loop also capped at 80 registers (2.85 at 64); 2.69 with the gradient loop
+#: at 48 as well. float64 keeps one lane (7.87 ms against 8.48 with 4) and no caps: its values take
+#: two registers each and would spill under them; fast math changes no float64 operation.
+CUDA_DEFAULTS = {"lanes": 1, "fast_math": 1}
+CUDA_DEFAULTS_FLOAT32 = {"lanes": 4, "max_registers": 80, "gradient_max_registers": 48}
 
 
 def cuda_tuning(precision: str = "float32") -> dict:
@@ -102,9 +103,9 @@ def cuda_tuning(precision: str = "float32") -> dict:
     each overridden by its environment variable (for benchmarks/):
     ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256), ``SPHWARP_PAIR_MAX_REGISTERS`` and
     ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
-    list kernels; 0: the compiler's choice; default 80 for the momentum loop in float32, else the
-    compiler's choice), ``SPHWARP_LIST_LANES`` (threads per list row of both list kernels, a power
-    of two up to 32, kernels/lanes.py; default 4), ``SPHWARP_FAST_MATH`` (1: the pair kernels
+    list kernels; 0: the compiler's choice; default 80 and 48 in float32, the compiler's choice in
+    float64), ``SPHWARP_LIST_LANES`` (threads per list row of both list kernels, a power of two up
+    to 32, kernels/lanes.py; default 4 in float32, 1 in float64), ``SPHWARP_FAST_MATH`` (1: the pair kernels
     compiled with approximate float32 division and square root, 2 ulps instead of 0.5; default 1),
     ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and the dimension at run time,
     as on the CPU; default 1, fixed at compile time)."""

@@ -130,8 +130,9 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
                  "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL"):
         monkeypatch.delenv(name, raising=False)
     # the defaults timed on the H100 (benchmarks/RESULTS.md, "The CUDA defaults")
-    assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80}
-    assert cuda_tuning("float64") == {"lanes": 4, "fast_math": 1}  # no cap: doubles take two registers
+    assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80,
+                                                       "gradient_max_registers": 48}
+    assert cuda_tuning("float64") == {"lanes": 1, "fast_math": 1}  # no caps: doubles take two registers
     monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
@@ -140,6 +141,9 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     monkeypatch.setenv("SPHWARP_GRADIENT_MAX_REGISTERS", "64")
     assert cuda_tuning() == {"lanes": 1, "block_dim": 128, "fast_math": 0, "static_kernel": 0,
                              "gradient_max_registers": 64}
+    monkeypatch.setenv("SPHWARP_LIST_LANES", "2")
+    assert cuda_tuning("float64")["lanes"] == 2
+    monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_MAX_REGISTERS", "-8")
     with pytest.raises(ValueError, match="SPHWARP_PAIR_MAX_REGISTERS='-8': must be positive"):
         cuda_tuning()

@@ -387,28 +387,41 @@ def test_hash_grid_built_only_when_the_list_needs_it():
 
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
-def test_hash_grid_skip_inside_cuda_graphs():
+@pytest.mark.parametrize("how", ["probe", "fallback"])
+def test_hash_grid_skip_inside_cuda_graphs(monkeypatch, how):
     """The grid build under wp.capture_if, captured in the step-pair CUDA graph (a conditional
     node; opt-in on CUDA, SPHWARP_SKIP_GRID=1): the colliding blocks without their wall, skin 0.2,
     40 steps in graphs, give the same bits with the skip as building the grid at every
-    evaluation. Where the driver rejects the graph (the H100 with driver 580 and Warp 1.19
-    does, at instantiation), the run recaptures without the skip, says so in a warning, and
-    gives the same bits too."""
+    evaluation. Where the driver rejects such a graph (the H100 with driver 580 and Warp 1.19
+    does, at instantiation), "probe": the Simulation finds out before its first capture
+    (simulation.py ``conditional_grid_build_works``), says so and builds always; "fallback": the
+    skip forced on after construction, the real capture fails, and the run recaptures without the
+    skip in a new hash grid (the failed capture leaves the old one sorting with a stale buffer:
+    before that fix this run gained 35 % energy in 40 steps). Same bits either way."""
     import tomllib
     import warnings
+
+    from sphwarp import simulation
 
     data = tomllib.loads(COLLIDE)
     data.pop("boundaries")
     data["sph"]["neighbor_skin"] = 0.2
+    works = simulation.conditional_grid_build_works("cuda:0")
     runs = {}
     for skip in (True, False):
-        sim = Simulation.from_dict(data, device="cuda:0")
-        sim.stepper.skip_grid = skip
+        monkeypatch.setenv("SPHWARP_SKIP_GRID", "1" if skip and how == "probe" else "0")
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
+            sim = Simulation.from_dict(data, device="cuda:0")
+            if how == "fallback":
+                sim.stepper.skip_grid = skip
             sim.step(40)
-        fell_back = any("conditional grid build failed" in str(w.message) for w in caught)
-        assert sim.stepper.skip_grid == (skip and not fell_back)
+        said = " ".join(str(w.message) for w in caught)
+        if skip and how == "probe":
+            assert ("does not instantiate here" in said) == (not works)
+        fell_back = "conditional grid build failed" in said
+        assert fell_back == (skip and how == "fallback" and not works)
+        assert sim.stepper.skip_grid == (skip and works)
         runs[skip] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
     for k, ref in runs[False].items():
         np.testing.assert_array_equal(runs[True][k], ref, err_msg=k)
