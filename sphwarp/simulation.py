@@ -369,7 +369,10 @@ class Simulation:
         mode restored after."""
         if self.device.is_cuda and self.use_cuda_graphs:
             while n >= 2:
-                wp.capture_launch(self._step_pair_graph())
+                graph = self._step_pair_graph()
+                if graph is None:  # the capture failed: this call's steps run without a graph
+                    break
+                wp.capture_launch(graph)
                 n -= 2
         with self._cpu_mode():
             for _ in range(n):
@@ -415,7 +418,8 @@ class Simulation:
 
     def _step_pair_graph(self):
         """The CUDA graph of two steps a -> b -> a for the current buffer order (captured lazily;
-        every array a step touches is allocated up front, so the graph stays valid)."""
+        every array a step touches is allocated up front, so the graph stays valid); None where a
+        capture with the grid skip failed (the caller steps without a graph this time)."""
         a, b = self._states
         key = (id(a), id(b))
         graphs = self.__dict__.setdefault("_graphs", {})
@@ -426,14 +430,17 @@ class Simulation:
                 if not self.stepper.skip_grid:
                     raise
                 # a driver without conditional graph nodes for the grid build (which the probe at
-                # construction, conditional_grid_build_works, did not catch): build it always, in a
-                # new hash grid (the failed capture leaves the old one sorting with a stale buffer)
+                # construction, conditional_grid_build_works, did not catch): build it always. Not
+                # recaptured at once: a capture right after the failed one records hash-grid builds
+                # whose sort fails ("Failed to acquire radix sort buffer", H100, Warp 1.19), so this
+                # call's steps run without a graph (as the steps after the probe's failure do, which
+                # are right) and the next call captures; the hash grid is renewed as well.
                 warnings.warn(f"CUDA graph with a conditional grid build failed ({err}); the hash grid is "
                               "built at every evaluation instead", RuntimeWarning, stacklevel=2)
                 wp.synchronize_device(self.device)
                 self.stepper.skip_grid = False
                 self.stepper.grid.renew_hash_grid()
-                graphs[key] = self._capture_step_pair(a, b)
+                return None
         return graphs[key]
 
     def _capture_step_pair(self, a, b):

@@ -395,9 +395,10 @@ def test_hash_grid_skip_inside_cuda_graphs(monkeypatch, how):
     evaluation. Where the driver rejects such a graph (the H100 with driver 580 and Warp 1.19
     does, at instantiation), "probe": the Simulation finds out before its first capture
     (simulation.py ``conditional_grid_build_works``), says so and builds always; "fallback": the
-    skip forced on after construction, the real capture fails, and the run recaptures without the
-    skip in a new hash grid (the failed capture leaves the old one sorting with a stale buffer:
-    before that fix this run gained 35 % energy in 40 steps). Same bits either way."""
+    skip forced on after construction, the real capture fails, the call's steps run without a graph
+    and the next call captures without the skip (a capture right after the failed one recorded
+    grid builds whose sort failed: before that fix this run gained 35 % energy in 40 steps). Same
+    bits either way."""
     import tomllib
     import warnings
 
@@ -415,7 +416,8 @@ def test_hash_grid_skip_inside_cuda_graphs(monkeypatch, how):
             sim = Simulation.from_dict(data, device="cuda:0")
             if how == "fallback":
                 sim.stepper.skip_grid = skip
-            sim.step(40)
+            sim.step(20)  # (a failed capture: these steps without a graph,
+            sim.step(20)  # these in the graph captured anew)
         said = " ".join(str(w.message) for w in caught)
         if skip and how == "probe":
             assert ("does not instantiate here" in said) == (not works)
