@@ -13,6 +13,8 @@
 #            registers, 1e5 particles, the rings and rod cases, then the whole suite
 #   check    the defaults at 1e6 in float32 and float64, scratch/diag_*.py when present, the CUDA
 #            tests, the rod case
+#   times    benchmarks/kernel_times.py at 1e6 (float32, float64), then skins 0.05 and 0.2, blocks of
+#            128 and 512 threads, float64 with 128 registers and with 2 lanes
 #   perf     bench_devices at 1e6 float32: the defaults, then SPHWARP_LIST_LANES=4 with fast math
 #            (register caps 0, 80, 64), the CUDA tests (pytest -k cuda), float64, and a baseline
 #            package when baseline_src/base_pkg exists (benchmarks/prepare_baseline.sh REV)
@@ -96,6 +98,19 @@ if [[ +$mode+ == *+check+* ]]; then
   log "start gpu_cases rod (limit $t s)"
   timeout $t python3 benchmarks/gpu_cases.py --out "$R/cases" --cases rod > "$R/cases.log" 2>&1
   log "end gpu_cases rc=$?"; grep -E "^rod" "$R/cases.log" | cut -c1-300
+fi
+if [[ +$mode+ == *+times+* ]]; then
+  for prec in float32 float64; do
+    log "start kernel_times $prec"
+    timeout 90 python3 benchmarks/kernel_times.py --device ${SESSION_DEVICE:-cuda:0} --size ${SESSION_SIZE:-1e6} --precision $prec --steps 40 \
+      --out "$R/kernel_times_$prec.json" > "$R/kernel_times_$prec.log" 2>&1
+    log "end kernel_times $prec rc=$?"; grep -E "^\|" "$R/kernel_times_$prec.log" | head -14
+  done
+  bench skins 100 -- $B1 --skins 0.05,0.2
+  bench block128 100 SPHWARP_PAIR_BLOCK_DIM=128 -- $B1
+  bench block512 100 SPHWARP_PAIR_BLOCK_DIM=512 -- $B1
+  bench float64_reg128 100 SPHWARP_PAIR_MAX_REGISTERS=128 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
+  bench float64_lanes2 100 SPHWARP_LIST_LANES=2 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
 fi
 if [[ +$mode+ == *+perf2+* ]]; then
   bench defaults 120 -- $B1
