@@ -43,6 +43,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import lanes as lanes_kernels
 from . import sph_kernel
 from .types import module_name, real_types
 
@@ -52,6 +53,17 @@ from .types import module_name, real_types
 MOTION = 8
 #: The empty box's bounds (representable in float32).
 BIG = 1.0e30
+#: ``list_stale_warps``: particles per thread (strided by the thread count, so a warp's loads of
+#: one pass are consecutive) and threads per warp (the butterfly's width).
+STALE_PER_THREAD = 4
+WARP = 32
+
+
+def stale_threads(n: int) -> int:
+    """Threads of a ``list_stale_warps`` launch for ``n`` particles: whole warps only (every lane
+    of a warp reaches the shuffles), ``STALE_PER_THREAD`` particles each."""
+    per = -(-max(int(n), 1) // STALE_PER_THREAD)
+    return -(-per // WARP) * WARP
 
 
 def motion_reset() -> list[float]:
@@ -152,6 +164,52 @@ def build(precision: str) -> SimpleNamespace:
         if Real(2.0) * wp.length(d) + grow > skin and motion[7] == Real(0.0):
             motion[7] = Real(1.0)  # every writer stores the same value
 
+    lane_sum, lane_max, _, _ = lanes_kernels.build(precision)
+
+    @wp.kernel(module=M)
+    def list_stale_warps(x: wp.array(dtype=vec3), h: wp.array(dtype=Real), x_ref: wp.array(dtype=vec3),
+                         h_ref: wp.array(dtype=Real), skin: Real, n: int, threads: int,
+                         # outputs
+                         motion: wp.array(dtype=Real)):
+        """``list_stale`` for CUDA, reduced in three levels: each of ``threads`` threads (whole
+        warps, ``stale_threads``) takes particles tid, tid + threads, ... (``STALE_PER_THREAD``
+        of them), a warp's 32 partial results are combined by register butterflies (kernels/
+        lanes.py), and lane 0 of each warp alone issues the atomics (where its value widens the
+        bound read so far). Same result as ``list_stale`` (min and max do not depend on the order):
+        at 1e6 particles on an H100 ``list_stale``'s million threads, each reading the seven
+        words that others update atomically, took 0.25 ms a step (benchmarks/kernel_times.py);
+        this reads the positions once and sends 1/128 of the requests to those words."""
+        tid = wp.tid()
+        lo = vec3(Real(BIG), Real(BIG), Real(BIG))
+        hi = vec3(Real(-BIG), Real(-BIG), Real(-BIG))
+        grow = Real(0.0)
+        stale = Real(0.0)
+        for k in range(wp.static(STALE_PER_THREAD)):
+            i = tid + k * threads
+            if i < n:
+                d = x[i] - x_ref[i]
+                g = Real(SUPPORT) * wp.max(h[i] - h_ref[i], Real(0.0))
+                lo = wp.min(lo, d)
+                hi = wp.max(hi, d)
+                grow = wp.max(grow, g)
+                if Real(2.0) * wp.length(d) + g > skin:
+                    stale = Real(1.0)
+        # every lane of the warp gets here (whole warps launched, no early return above)
+        lo = vec3(-lane_max(-lo[0], WARP), -lane_max(-lo[1], WARP), -lane_max(-lo[2], WARP))
+        hi = vec3(lane_max(hi[0], WARP), lane_max(hi[1], WARP), lane_max(hi[2], WARP))
+        grow = lane_max(grow, WARP)
+        stale = lane_max(stale, WARP)
+        if tid % WARP == 0:
+            for k in range(3):
+                if lo[k] < motion[k]:
+                    wp.atomic_min(motion, k, lo[k])
+                if hi[k] > motion[3 + k]:
+                    wp.atomic_max(motion, 3 + k, hi[k])
+            if grow > motion[6]:
+                wp.atomic_max(motion, 6, grow)
+            if stale > Real(0.0) and motion[7] == Real(0.0):
+                motion[7] = Real(1.0)  # every writer stores the same value
+
     @wp.kernel(module=M)
     def stale_decision(skin: Real, count_max: wp.array(dtype=wp.int32), capacity: int,
                        # in-out
@@ -179,4 +237,4 @@ def build(precision: str) -> SimpleNamespace:
         motion[7] = Real(0.0)
 
     return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale,
-                           stale_decision=stale_decision, listed=listed, list_particle=list_particle)
+                           list_stale_warps=list_stale_warps, stale_decision=stale_decision, listed=listed, list_particle=list_particle)

@@ -133,8 +133,14 @@ class NeighborGrid:
         loops read the hash grid: the list is rebuilt, or a row overflows it; for ``wp.capture_if``)."""
         if self.verlet:
             K, skin = self.kernels, self._real(self.skin)
-            wp.launch(K.list_stale, dim=self.n, inputs=[positions, h, self.x_ref, self.h_ref, skin],
-                      outputs=[self.motion], device=self.device)
+            if wp.get_device(self.device).is_cuda:  # warp shuffles, a 32nd of the atomics' traffic
+                threads = neighbor_list_kernels.stale_threads(self.n)
+                wp.launch(K.list_stale_warps, dim=threads,
+                          inputs=[positions, h, self.x_ref, self.h_ref, skin, self.n, threads],
+                          outputs=[self.motion], device=self.device)
+            else:
+                wp.launch(K.list_stale, dim=self.n, inputs=[positions, h, self.x_ref, self.h_ref, skin],
+                          outputs=[self.motion], device=self.device)
             wp.launch(K.stale_decision, dim=1, inputs=[skin, self.count_max, self.capacity],
                       outputs=[self.motion, self.rebuild, self.need_grid], device=self.device)
 

@@ -215,3 +215,16 @@ def test_static_kernel_build_has_fewer_instructions():
     for name, r in res.items():
         assert r["code_bytes"] < general[name]["code_bytes"], (name, r, general[name])
         assert r["registers"] <= general[name]["registers"] and r.get("frame_bytes", 0) == 0, (name, r)
+
+
+@pytest.mark.parametrize("precision, shuffles", [("float32", 40), ("float64", 80)])
+def test_stale_check_reduces_by_warp_shuffles(precision, shuffles, tmp_path):
+    """kernels/neighbor_list.py ``list_stale_warps`` (the skin check on CUDA) combines a warp's
+    eight partial values (box min and max, growth, flag) by 5-step butterflies: 40 ``shfl.sync.bfly``
+    in the sm_90 PTX in float32, 80 in float64 (a double moves as two 32-bit halves); no other
+    kernel of the module shuffles."""
+    from sphwarp.kernels import neighbor_list
+
+    kernel = neighbor_list.build(precision).list_stale_warps
+    ptx = wp.compile_aot_module(kernel.module, arch=90, module_dir=tmp_path, use_ptx=True)[0]
+    assert ptx.read_text().count("shfl.sync.bfly") == shuffles

@@ -482,3 +482,55 @@ def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol):
         scale = np.abs(ref).max()
         np.testing.assert_allclose(runs["1"][k], ref, rtol=0.0, atol=tol * scale, err_msg=k)
     assert np.abs(runs["0"]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
+
+
+@pytest.mark.parametrize("n", [1, 31, 128, 1000, 4099])
+def test_stale_threads_are_whole_warps_covering_every_particle(n):
+    """kernels/neighbor_list.py ``stale_threads``: whole warps (the butterflies need every lane)
+    and STALE_PER_THREAD particles per thread cover all n, with less than a warp to spare."""
+    from sphwarp.kernels.neighbor_list import STALE_PER_THREAD, WARP, stale_threads
+
+    t = stale_threads(n)
+    assert t % WARP == 0 and t * STALE_PER_THREAD >= n and (t - WARP) * STALE_PER_THREAD < n
+
+
+@pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("n", [1, 33, 1000, 100_003])
+@pytest.mark.parametrize("motion", ["random", "uniform"])
+def test_stale_reduction_by_warps_equals_the_atomic_one(precision, n, motion):
+    """``list_stale_warps`` (CUDA: per-thread, warp-butterfly and atomic levels) gives exactly
+    the ``motion`` slots of ``list_stale`` (one atomic level): the displacement box, the largest
+    h growth term and the per-particle flag; min and max are exact in any order, so equal bit for
+    bit; n not a multiple of the threads' 4 x 32 particles; "uniform": every particle moved by the
+    same vector (a box of zero size that must not include the origin)."""
+    from sphwarp.kernels import neighbor_list as NL
+
+    T = real_types(precision)
+    K = NL.build(precision)
+    rng = np.random.default_rng(n)
+    x_ref = rng.uniform(-1.0, 1.0, (n, 3))
+    d = rng.normal(0.0, 1e-3, (n, 3)) if motion == "random" else np.tile([2e-3, -1e-3, 5e-4], (n, 1))
+    h_ref = rng.uniform(0.9e-2, 1.1e-2, n)
+    h = h_ref + rng.normal(0.0, 1e-5, n)
+    skin = 2e-3
+    args = [wp.array((x_ref + d).astype(T.np_dtype), dtype=T.vec3, device="cuda:0"),
+            wp.array(h.astype(T.np_dtype), dtype=T.Real, device="cuda:0"),
+            wp.array(x_ref.astype(T.np_dtype), dtype=T.vec3, device="cuda:0"),
+            wp.array(h_ref.astype(T.np_dtype), dtype=T.Real, device="cuda:0"), T.Real(skin)]
+    out = {}
+    for name in ("list_stale", "list_stale_warps"):
+        m = wp.array(NL.motion_reset(), dtype=T.Real, device="cuda:0")
+        if name == "list_stale":
+            wp.launch(K.list_stale, dim=n, inputs=args, outputs=[m], device="cuda:0")
+        else:
+            threads = NL.stale_threads(n)
+            wp.launch(K.list_stale_warps, dim=threads, inputs=args + [n, threads], outputs=[m], device="cuda:0")
+        out[name] = m.numpy()
+    np.testing.assert_array_equal(out["list_stale_warps"], out["list_stale"])
+    # and both are the NumPy values (of the rounded inputs)
+    dd = (args[0].numpy() - args[2].numpy()).astype(np.float64)  # the kernel's rounding
+    assert np.allclose(out["list_stale"][:3], dd.min(axis=0), rtol=0, atol=0)
+    assert np.allclose(out["list_stale"][3:6], dd.max(axis=0), rtol=0, atol=0)
+    if motion == "uniform":
+        assert (out["list_stale"][:3] > 0).any()  # the origin is not in the box
