@@ -27,14 +27,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def short_name(name: str) -> str:
-    """``module__locals__kernel_hash_cuda_kernel_forward`` -> ``kernel`` (Warp's launch names)."""
+    """``momentum_energy_list_ec79868f`` (Warp 1.19's activity names) or
+    ``module__locals__kernel_hash_cuda_kernel_forward`` (the profiler's) -> ``momentum_energy_list``."""
     base = name.split("__locals__")[-1]
     for tail in ("_cuda_kernel_forward", "_cuda_kernel_backward"):
         if base.endswith(tail):
             base = base[: -len(tail)]
-            head, _, digest = base.rpartition("_")
-            if head and len(digest) == 8 and all(c in "0123456789abcdef" for c in digest):
-                base = head
+    head, _, digest = base.rpartition("_")  # Warp's launch names end in the module's hash
+    if head and len(digest) == 8 and all(c in "0123456789abcdef" for c in digest):
+        base = head
     return base
 
 
