@@ -15,9 +15,10 @@
 #            tests, the rod case
 #   times    benchmarks/kernel_times.py at 1e6 (float32, float64), then skins 0.05 and 0.2, blocks of
 #            128 and 512 threads, float64 with 128 registers and with 2 lanes
-#   perf     bench_devices at 1e6 float32: the defaults, then SPHWARP_LIST_LANES=4 with fast math
-#            (register caps 0, 80, 64), the CUDA tests (pytest -k cuda), float64, and a baseline
-#            package when baseline_src/base_pkg exists (benchmarks/prepare_baseline.sh REV)
+#   perf     bench_devices at 1e6 float32: the defaults, the settings before them (1 lane, IEEE
+#            division, no register caps), the CUDA tests (pytest -k cuda), the momentum loop at 72
+#            and 64 registers, float64, and a baseline package when baseline_src/base_pkg exists
+#            (benchmarks/prepare_baseline.sh REV)
 #   sweep    4e6 and 2e7 particles (environment from SWEEP_ENV, e.g. "SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1")
 #   prof     Nsight Compute on the list kernels, PROF_ENV as the environment
 #   tests    the whole suite on CUDA (pytest -n 14)
@@ -60,22 +61,8 @@ bench() {
   log "end $name rc=$?"; grep -E "^\|" "$R/$name.log" | tail -2
 }
 B1="--sizes ${SESSION_SIZE:-1e6} --precisions float32 --steps 10 --repeats 5"
-L4="SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1"
-if [[ +$mode+ == *+perf+* ]]; then
-  bench defaults 150 -- $B1
-  bench lanes4_fastmath 120 $L4 -- $B1
-  t=$(( $(left) - 60 )); (( t > 170 )) && t=170
-  if (( t > 40 )); then
-    log "start CUDA tests (limit $t s)"
-    timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/ -k cuda --ignore=tests/test_gpu_cases.py > "$R/pytest_cuda.log" 2>&1
-    log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cuda.log"
-  fi
-  bench lanes4_fastmath_reg80 120 $L4 SPHWARP_PAIR_MAX_REGISTERS=80 -- $B1
-  bench base_defaults 150 -- $B1
-  bench float64 120 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
-  bench lanes4_fastmath_reg64 120 $L4 SPHWARP_PAIR_MAX_REGISTERS=64 -- $B1
-  bench base_lanes4_fastmath 120 $L4 -- $B1
-fi
+# the settings before the CUDA defaults of 2026-12-15 (stepper.py CUDA_DEFAULTS)
+IEEE1="SPHWARP_LIST_LANES=1 SPHWARP_FAST_MATH=0 SPHWARP_PAIR_MAX_REGISTERS=0 SPHWARP_GRADIENT_MAX_REGISTERS=0"
 cuda_tests() {
   local t; t=$(( $(left) - 60 )); (( t > 170 )) && t=170
   log "start CUDA tests (limit $t s)"
@@ -89,6 +76,15 @@ diagnostics() {
     tail -8 "$R/$(basename "$f" .py).log"
   done
 }
+if [[ +$mode+ == *+perf+* ]]; then
+  bench defaults 150 -- $B1
+  bench ieee_one_lane 120 $IEEE1 -- $B1
+  cuda_tests
+  bench momentum_reg72 120 SPHWARP_PAIR_MAX_REGISTERS=72 -- $B1
+  bench base_defaults 150 -- $B1
+  bench float64 120 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
+  bench momentum_reg64 120 SPHWARP_PAIR_MAX_REGISTERS=64 -- $B1
+fi
 if [[ +$mode+ == *+check+* ]]; then
   bench defaults 120 -- $B1
   bench float64 100 -- --sizes 1e6 --precisions float64 --steps 10 --repeats 5
