@@ -66,12 +66,13 @@ def conditional_grid_build_works(device) -> bool:
     the stepper's grid skip) instantiates and runs on ``device``; tried once per device on a
     throwaway grid of 64 points, before any simulation's graph is captured.
 
-    Why a probe and not a fallback after the real capture: on an H100 with driver 580 and Warp
-    1.19 the graph fails to instantiate ("invalid argument"), and a grid whose build was captured
-    into the failed graph then sorts with a stale radix-sort buffer ("Failed to acquire radix sort
+    Why a probe and not only a fallback after the real capture: on an H100 with driver 580 and
+    Warp 1.19 the graph fails to instantiate ("invalid argument"), and a capture made right after
+    that failure recorded grid builds whose radix sort failed ("Failed to acquire radix sort
     buffer"): the recaptured run went on with a wrong neighbour grid (40 steps of the colliding
-    blocks gained 35 % energy, benchmarks/RESULTS.md). A new grid after the failure is not
-    affected, so the probe's grid takes the failure instead of the simulation's."""
+    blocks gained 35 % energy, benchmarks/RESULTS.md). Steps launched without a graph after the
+    failure, and captures after those, are right (measured there), so the probe fails first,
+    before the simulation's own set-up and captures."""
     d = wp.get_device(device)
     key = str(d)
     if key not in _CONDITIONAL_GRID_BUILD:
