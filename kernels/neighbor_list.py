@@ -139,6 +139,23 @@ def build(precision: str) -> SimpleNamespace:
         h_ref[i] = hi
         wp.atomic_max(count_max, 0, c)
 
+    @wp.func(module=M)
+    def widen_motion(lo: vec3, hi: vec3, grow: Real, stale: Real, motion: wp.array(dtype=Real)):
+        """Widen the ``motion`` slots to a displacement box [lo, hi], a growth term and a stale
+        flag (both list_stale kernels). An atomic only where the value may widen the bound read so
+        far: a million threads' atomics on the same words serialise (0.18 ms at 1e6 on an H100),
+        and most values lie inside the box. A stale read costs only a needless atomic; min and max
+        give the same result in any order."""
+        for k in range(3):
+            if lo[k] < motion[k]:
+                wp.atomic_min(motion, k, lo[k])
+            if hi[k] > motion[3 + k]:
+                wp.atomic_max(motion, 3 + k, hi[k])
+        if grow > motion[6]:
+            wp.atomic_max(motion, 6, grow)
+        if stale > Real(0.0) and motion[7] == Real(0.0):
+            motion[7] = Real(1.0)  # every writer stores the same value
+
     @wp.kernel(module=M)
     def list_stale(x: wp.array(dtype=vec3), h: wp.array(dtype=Real), x_ref: wp.array(dtype=vec3),
                    h_ref: wp.array(dtype=Real), skin: Real,
@@ -151,18 +168,8 @@ def build(precision: str) -> SimpleNamespace:
         i = wp.tid()
         d = x[i] - x_ref[i]
         grow = Real(SUPPORT) * wp.max(h[i] - h_ref[i], Real(0.0))
-        # An atomic only where the value may widen the bound read so far: a million threads' atomics
-        # on the same seven words serialise (0.18 ms at 1e6 on an H100), and most particles lie
-        # inside the box. A stale read costs only a needless atomic; the result is the same.
-        for k in range(3):
-            if d[k] < motion[k]:
-                wp.atomic_min(motion, k, d[k])
-            if d[k] > motion[3 + k]:
-                wp.atomic_max(motion, 3 + k, d[k])
-        if grow > motion[6]:
-            wp.atomic_max(motion, 6, grow)
-        if Real(2.0) * wp.length(d) + grow > skin and motion[7] == Real(0.0):
-            motion[7] = Real(1.0)  # every writer stores the same value
+        stale = wp.where(Real(2.0) * wp.length(d) + grow > skin, Real(1.0), Real(0.0))
+        widen_motion(d, d, grow, stale, motion)
 
     lane_sum, lane_max, _, _ = lanes_kernels.build(precision)
 
@@ -200,15 +207,7 @@ def build(precision: str) -> SimpleNamespace:
         grow = lane_max(grow, WARP)
         stale = lane_max(stale, WARP)
         if tid % WARP == 0:
-            for k in range(3):
-                if lo[k] < motion[k]:
-                    wp.atomic_min(motion, k, lo[k])
-                if hi[k] > motion[3 + k]:
-                    wp.atomic_max(motion, 3 + k, hi[k])
-            if grow > motion[6]:
-                wp.atomic_max(motion, 6, grow)
-            if stale > Real(0.0) and motion[7] == Real(0.0):
-                motion[7] = Real(1.0)  # every writer stores the same value
+            widen_motion(lo, hi, grow, stale, motion)
 
     @wp.kernel(module=M)
     def stale_decision(skin: Real, count_max: wp.array(dtype=wp.int32), capacity: int,

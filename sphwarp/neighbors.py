@@ -65,6 +65,7 @@ class NeighborGrid:
             dims = (grid_cells,) * 3
         dtype = wp.float32 if precision == "float32" else wp.float64
         self.device = device
+        self._cuda = wp.get_device(device).is_cuda  # the skin check's kernel (mark_stale)
         self.n = n
         self._hash_grid_args = (dims, dtype)
         self.grid = wp.HashGrid(*dims, device=device, dtype=dtype)
@@ -133,7 +134,7 @@ class NeighborGrid:
         loops read the hash grid: the list is rebuilt, or a row overflows it; for ``wp.capture_if``)."""
         if self.verlet:
             K, skin = self.kernels, self._real(self.skin)
-            if wp.get_device(self.device).is_cuda:  # warp shuffles, a 32nd of the atomics' traffic
+            if self._cuda:  # warp shuffles, a 32nd of the atomics' traffic
                 threads = neighbor_list_kernels.stale_threads(self.n)
                 wp.launch(K.list_stale_warps, dim=threads,
                           inputs=[positions, h, self.x_ref, self.h_ref, skin, self.n, threads],
