@@ -284,10 +284,11 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                     Mc -= dM
         D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
-    def sequence(capacity: int) -> list:
+    def sequence(capacity: int, pack: bool = True) -> list:
         """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none),
-        each with its threads per particle (launch dimension ``factor`` x n)."""
-        kernels = [(pack_gradient, 1), (velocity_gradient_list, LANES)] if capacity > 0 else []
+        each with its threads per particle (launch dimension ``factor`` x n); without ``pack``
+        the caller has written ``packed`` (the stepper: kernels/integrate.py ``begin_step``)."""
+        kernels = (([(pack_gradient, 1)] if pack else []) + [(velocity_gradient_list, LANES)]) if capacity > 0 else []
         kernels.append((velocity_gradient_scan, 1))
         if images:
             kernels.append((velocity_gradient_images, 1))

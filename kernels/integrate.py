@@ -43,6 +43,7 @@ def build(precision: str) -> SimpleNamespace:
     Dm = damage.build(precision)
     M = module_name("integrate", precision)
     growth = DT_GROWTH
+    vec4 = wp.types.vector(4, Real)
 
     @wp.func(module=M)
     def kick_drift(d: Real, x: vec3, v: vec3, a: vec3, m: vec3, c: vec3) -> tuple[vec3, vec3, vec3]:
@@ -95,17 +96,20 @@ def build(precision: str) -> SimpleNamespace:
                    e: wp.array(dtype=Real), e_rate: wp.array(dtype=Real),
                    rho: wp.array(dtype=Real), rho_carry: wp.array(dtype=Real), h: wp.array(dtype=Real),
                    S: wp.array(dtype=mat33), damage: wp.array(dtype=Real), active_flaws: wp.array(dtype=Real),
-                   plastic_strain: wp.array(dtype=Real),
+                   plastic_strain: wp.array(dtype=Real), pack: int, mass: wp.array(dtype=Real),
                    # outputs
                    x_new: wp.array(dtype=vec3), v_half: wp.array(dtype=vec3), v_pred: wp.array(dtype=vec3),
                    e_half: wp.array(dtype=Real), e_pred: wp.array(dtype=Real), rho_out: wp.array(dtype=Real),
                    rho_carry_out: wp.array(dtype=Real), h_out: wp.array(dtype=Real), S_out: wp.array(dtype=mat33),
                    damage_out: wp.array(dtype=Real), active_flaws_out: wp.array(dtype=Real),
-                   plastic_strain_out: wp.array(dtype=Real)):
+                   plastic_strain_out: wp.array(dtype=Real), packed_gradient: wp.array(dtype=vec4)):
         """One pass at the start of a step: kick_drift_positions and kick_scalar (for e), and the
         fields a step advances in place (rho, its carry, h, S, D, flaws, plastic strain) carried
         from the old state into the new one. With ``xsph``, the drift adds the XSPH velocity of
-        the last rate evaluation (``xsph_drift``)."""
+        the last rate evaluation (``xsph_drift``). With ``pack``, it also writes what the
+        velocity-gradient list loop gathers, (x_{n+1}, h) and (v_half, m/rho_n), as that loop's
+        ``pack_gradient`` would (kernels/density.py; the stepper fuses the two where nothing
+        between them changes x, v_pred, h or rho: continuity density, fixed h)."""
         i = wp.tid()
         d = Real(dt[0])
         mask = constraint_mask[i]
@@ -118,9 +122,15 @@ def build(precision: str) -> SimpleNamespace:
         eh, ep = kick(d, e[i], e_rate[i])
         e_half[i] = eh
         e_pred[i] = ep
-        rho_out[i] = rho[i]
+        rhoi = rho[i]
+        hi = h[i]
+        rho_out[i] = rhoi
         rho_carry_out[i] = rho_carry[i]
-        h_out[i] = h[i]
+        h_out[i] = hi
+        if pack != 0:
+            n = x.shape[0]
+            packed_gradient[i] = vec4(xn[0], xn[1], xn[2], hi)
+            packed_gradient[n + i] = vec4(vh[0], vh[1], vh[2], mass[i] / rhoi)
         S_out[i] = S[i]
         damage_out[i] = damage[i]
         active_flaws_out[i] = active_flaws[i]

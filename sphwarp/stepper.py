@@ -219,6 +219,11 @@ class Stepper:
         wanted = os.environ.get("SPHWARP_SKIP_GRID", "0" if cuda else "1") != "0"
         self.skip_grid = (config.density != "summation" and not has_planes and wanted
                           and (not cuda or wp.is_conditional_graph_supported()))
+        # begin_step writes the velocity-gradient loop's packed data (x_{n+1}, h, v_half, m/rho_n)
+        # where nothing between the two changes them: no summation density, no adaptive h
+        # (a kernel less a step: 0.03 ms at 1e6 on the H100 at c4e1079, kernel_times.py)
+        self.pack_in_begin_step = (config.neighbor_list and config.density != "summation"
+                                   and not config.adaptive_h)
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)
         self.reordered_at = wp.array([-1], dtype=wp.int64, device=self.device)  # step of the last reorder
@@ -279,9 +284,11 @@ class Stepper:
                 self.model.planes, int(self.config.gradient_correction), self.params,
                 out.velocity_gradient, out.density_rate, self.correction, self.packed_gradient]
 
-    def eval_velocity_gradient(self, x, v, rho, h, out: State) -> None:
+    def eval_velocity_gradient(self, x, v, rho, h, out: State, packed: bool = False) -> None:
+        """The velocity gradient (and drho/dt, B); ``packed``: begin_step has written the list
+        loop's packed neighbour data (``pack_in_begin_step``)."""
         inputs = self.gradient_inputs(x, v, rho, h, out)
-        for kernel, lanes in self.k_gradient.sequence(self.grid.capacity):
+        for kernel, lanes in self.k_gradient.sequence(self.grid.capacity, pack=not packed):
             wp.launch(kernel, dim=lanes * self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def update_particles(self, x, v, e, clock: Clock, out: State, advance: bool) -> None:
@@ -371,7 +378,8 @@ class Stepper:
         raise TypeError(f"no gather kernel for {dtype}")
 
     # -- composition ---------------------------------------------------------------------------
-    def evaluate_rates(self, x, v_grad, v, e, clock: Clock, out: State, advance: bool) -> None:
+    def evaluate_rates(self, x, v_grad, v, e, clock: Clock, out: State, advance: bool,
+                       gradient_packed: bool = False) -> None:
         """All rates at positions ``x``; writes the rates and derived fields of ``out``.
 
         ``out.density`` (continuity) and ``out.deviatoric_stress`` hold rho_n and S_n on entry.
@@ -379,7 +387,8 @@ class Stepper:
         rho and S are then advanced a whole step (kernels/integrate.py) before the EOS, the
         stress and the momentum equation see them; without (the initial evaluation), they stay.
         ``v`` and ``e`` are the velocity and energy the viscosity and the EOS use. With summation
-        density, ``out.density`` is computed here from the positions."""
+        density, ``out.density`` is computed here from the positions. ``gradient_packed``: begin_step
+        has written the velocity-gradient loop's packed data (``pack_in_begin_step``)."""
         cfg = self.config
         self.reset_dt_signal(clock)
         if self.skip_grid and self.grid.verlet:
@@ -394,7 +403,7 @@ class Stepper:
                 self.eval_smoothing_length(out.density, out.smoothing_length)
             self.build_neighbor_list(x, out.smoothing_length)
         rho, h = out.density, out.smoothing_length
-        self.eval_velocity_gradient(x, v_grad, rho, h, out)
+        self.eval_velocity_gradient(x, v_grad, rho, h, out, packed=gradient_packed)
         self.update_particles(x, v, e, clock, out, advance)
         self.eval_momentum_energy(x, v, rho, h, out.sound_speed, clock, out)
 
@@ -422,14 +431,14 @@ class Stepper:
                   inputs=[clock.dt, a.position, a.velocity, a.acceleration, m.constraint_mask, m.constraint_velocity,
                           int(cfg.xsph > 0.0), a.xsph_velocity, a.internal_energy, a.energy_rate, a.density,
                           a.density_carry, a.smoothing_length, a.deviatoric_stress, a.damage, a.active_flaws,
-                          a.plastic_strain],
+                          a.plastic_strain, int(self.pack_in_begin_step), m.mass],
                   outputs=[b.position, b.velocity, self.v_pred, b.internal_energy, self.e_pred, b.density,
                            b.density_carry, b.smoothing_length, b.deviatoric_stress, b.damage, b.active_flaws,
-                           b.plastic_strain], device=dev)
+                           b.plastic_strain, self.packed_gradient], device=dev)
         wp.launch(K.advance_time, dim=1, inputs=[clock.dt, clock.t_stop], outputs=[clock.time, clock.step],
                   device=dev)
         self.evaluate_rates(state_out.position, state_out.velocity, self.v_pred, self.e_pred, clock, state_out,
-                            advance=True)
+                            advance=True, gradient_packed=self.pack_in_begin_step)
         wp.launch(K.end_step, dim=n,
                   inputs=[clock.dt, b.acceleration, m.constraint_mask, m.constraint_velocity, b.energy_rate,
                           b.damage_rate, b.active_flaws, m.flaw_offsets, int(cfg.damage)],

@@ -219,9 +219,10 @@ def test_begin_and_end_step_equal_the_separate_kernels(precision, device):
     ref = [new(x), new(v), new(v), new(e), new(e)]
     wp.launch(K.kick_drift_positions, dim=N, inputs=[dt, x, v, acc, mask, cvel], outputs=ref[:3], device=device)
     wp.launch(K.kick_scalar, dim=N, inputs=[dt, e, de], outputs=ref[3:], device=device)
+    mass, none = real(0.5, 2.0), wp.zeros(0, dtype=K.begin_step.adj.args[-1].type.dtype, device=device)
     got = [new(x), new(v), new(v), new(e), new(e)] + [new(c) for c in carried]
-    wp.launch(K.begin_step, dim=N, inputs=[dt, x, v, acc, mask, cvel, 0, new(v), e, de, *carried], outputs=got,
-              device=device)
+    wp.launch(K.begin_step, dim=N, inputs=[dt, x, v, acc, mask, cvel, 0, new(v), e, de, *carried, 0, mass],
+              outputs=got + [none], device=device)
     for name, g, w in zip(("x", "v_half", "v_pred", "e_half", "e_pred"), got, ref):
         assert_fields_equal(name, g.numpy(), w.numpy(), precision)
     for g, w in zip(got[5:], carried):
@@ -229,12 +230,24 @@ def test_begin_and_end_step_equal_the_separate_kernels(precision, device):
     # with XSPH the drift adds dt times the XSPH velocity, where no component is prescribed
     xs = vec()
     got_x = [new(x), new(v), new(v), new(e), new(e)] + [new(c) for c in carried]
-    wp.launch(K.begin_step, dim=N, inputs=[dt, x, v, acc, mask, cvel, 1, xs, e, de, *carried], outputs=got_x,
-              device=device)
+    wp.launch(K.begin_step, dim=N, inputs=[dt, x, v, acc, mask, cvel, 1, xs, e, de, *carried, 0, mass],
+              outputs=got_x + [none], device=device)
     want_x = ref[0].numpy().astype(np.float64) + 1e-3 * (1.0 - mask.numpy()) * xs.numpy()
     assert_fields_equal("x with XSPH", got_x[0].numpy(), want_x, precision)
     for name, g, w in zip(("v_half", "v_pred"), got_x[1:3], ref[1:3]):
         np.testing.assert_array_equal(g.numpy(), w.numpy(), err_msg=name)  # the velocities as without
+    # with pack, also the velocity-gradient loop's packed data (kernels/density.py pack_gradient):
+    # (x_{n+1}, h) and (v_half, m/rho), the same bits (one correctly rounded division, as NumPy's)
+    got_p = [new(x), new(v), new(v), new(e), new(e)] + [new(c) for c in carried]
+    packed = wp.zeros(2 * N, dtype=none.dtype, device=device)
+    wp.launch(K.begin_step, dim=N, inputs=[dt, x, v, acc, mask, cvel, 1, xs, e, de, *carried, 1, mass],
+              outputs=got_p + [packed], device=device)
+    for g, w in zip(got_p, got_x):
+        np.testing.assert_array_equal(g.numpy(), w.numpy())  # the rest as without
+    rho_np, h_np = carried[0].numpy(), carried[2].numpy()
+    want_p = np.concatenate([np.column_stack([got_x[0].numpy(), h_np]),
+                             np.column_stack([got_x[1].numpy(), mass.numpy() / rho_np])])
+    np.testing.assert_array_equal(packed.numpy(), want_p.astype(T.np_dtype))
     # end
     damage, active = carried[4], carried[5]
     v_ref, e_ref, d_ref = wp.clone(got[1]), wp.clone(got[3]), wp.clone(damage)

@@ -1,5 +1,5 @@
 """benchmarks/step_model.py: its PTX counting on a hand-written PTX loop with known counts, and
-its byte accounting on a kernel whose traffic is known exactly (begin_step: 232 bytes per
+its byte accounting on a kernel whose traffic is known exactly (begin_step: 268 bytes per
 particle in float32, from the State's field sizes)."""
 
 import sys
@@ -68,8 +68,10 @@ def test_begin_step_traffic_is_counted_exactly():
     m = step_model.model(3e3, "float32", "H100 SXM")
     rows = {r["kernel"]: r for r in m["kernels"]}
     # reads x v a mask cvel (5 x 12) e edot rho carry h (5 x 4) S (36) D flaws eps_p (3 x 4) = 128;
-    # writes x v_half v_pred (3 x 12) e_half e_pred rho carry h (5 x 4) S (36) D flaws eps_p (3 x 4) = 104
-    assert rows["begin_step"]["bytes_per_particle"] == pytest.approx(232.0, abs=0.01)  # + dt: 8 bytes in all
+    # writes x v_half v_pred (3 x 12) e_half e_pred rho carry h (5 x 4) S (36) D flaws eps_p (3 x 4) = 104;
+    # and the velocity-gradient loop's packed data: reads m (4), writes (x, h), (v_half, m/rho) (2 x 16)
+    assert rows["begin_step"]["bytes_per_particle"] == pytest.approx(268.0, abs=0.01)  # + dt: 8 bytes in all
+    assert "pack_gradient" not in rows  # fused into begin_step (continuity density, fixed h)
     assert rows["begin_step"]["bound"] == "memory"
     assert rows["momentum_energy_list"]["unroll"] >= 1
     assert 50 <= rows["momentum_energy_list"]["flops_per_iteration"] <= 400
