@@ -109,7 +109,9 @@ def build(precision: str) -> SimpleNamespace:
         the last rate evaluation (``xsph_drift``). With ``pack``, it also writes what the
         velocity-gradient list loop gathers, (x_{n+1}, h) and (v_half, m/rho_n), as that loop's
         ``pack_gradient`` would (kernels/density.py; the stepper fuses the two where nothing
-        between them changes x, v_pred, h or rho: continuity density, fixed h)."""
+        between them changes x, v_half, h or rho: continuity density, fixed h). The same bits on
+        the CPU; on CUDA the pair loops' module has fast math, where pack_gradient's m/rho is the
+        approximate quotient (2 ulps) and this one the correctly rounded."""
         i = wp.tid()
         d = Real(dt[0])
         mask = constraint_mask[i]
