@@ -4,7 +4,7 @@ setting, on the state of the 3D basalt bullet (benchmarks/bench_devices.py's sce
     python benchmarks/bench_kernels.py --device cuda:0 --size 1e6 --precision float32 \
         --block-dims 64,128,256 --max-registers 0,96,80,64 --lanes 1,2,4,8 --out benchmarks/results/kernels.json
 
-The two list kernels (and the pre-passes that pack what they gather) are most of a step on a GPU (benchmarks/RESULTS.md) and are bound by
+The two list kernels are most of a step on a GPU (benchmarks/RESULTS.md) and are bound by
 registers: a thread holds its particle's 3x3 tensors while it gathers its neighbours', so few
 warps fit a multiprocessor to hide the gathers' latency. For each block size, register cap
 (0: the compiler's choice; a cap makes ptxas spill to local memory instead) and number of threads
@@ -102,15 +102,19 @@ def main(argv=None) -> int:
                               st.gradient_inputs(s.position, s.velocity, s.density, s.smoothing_length, s),
                               [s.velocity_gradient, s.density_rate], args.gradient_max_registers),
     }
-    packs = {"momentum-energy": st.k_pairs.pack_neighbours, "velocity gradient": st.k_gradient.pack_gradient}
+    # The packed neighbour data the list kernels read is written by the step itself (the momentum
+    # loop's by update_particles, the gradient loop's by begin_step or pack_gradient) and holds the
+    # last evaluation's values; the gradient loop's own packing kernel is timed as well (the
+    # momentum loop's, pack_neighbours, reads the tensors a run with a list no longer stores).
+    packs = {"velocity gradient": st.k_gradient.pack_gradient}
     rows, best = [], {}
     for loop, (make, inputs, outputs, caps) in loops.items():
-        # the packed neighbour data the list kernel reads, from the same inputs; timed too
-        pack_ms = statistics.median(time_launches(packs[loop], inputs, n, args.device, 256, args.launches,
-                                                  args.repeats))
-        rows.append({"loop": loop + " (pack)", "max_registers": 0, "block_dim": 256, "lanes": 1, "ms": pack_ms, "ms_all": [],
-                     "registers": None, "frame_bytes": None, "warps_per_sm": None, "max_rel_diff": 0.0,
-                     "particles": n})
+        if loop in packs:
+            pack_ms = statistics.median(time_launches(packs[loop], inputs, n, args.device, 256, args.launches,
+                                                      args.repeats))
+            rows.append({"loop": loop + " (pack)", "max_registers": 0, "block_dim": 256, "lanes": 1, "ms": pack_ms,
+                         "ms_all": [], "registers": None, "frame_bytes": None, "warps_per_sm": None,
+                         "max_rel_diff": 0.0, "particles": n})
         reference = None
         for cap, lanes in [(int(c), int(ln)) for c in caps.split(",") for ln in args.lanes.split(",")]:
             if lanes > 1 and not dev.is_cuda:

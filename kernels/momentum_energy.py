@@ -348,37 +348,6 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         return mj * force, mj * de_j, mu, (-mj * wr) * vij
 
     @wp.func(module=M)
-    def neighbour_terms(j: int, i: int, xi: vec3, vi: vec3, hi: Real, inv_hi: Real, wi: Real, ti: mat33, ri: mat33,
-                        spi: Real, ofi: Real, ci: Real, rhoi: Real, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
-                        h: wp.array(dtype=Real), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
-                        sound_speed: wp.array(dtype=Real), stress_term: wp.array(dtype=mat33),
-                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
-                        art_offset: wp.array(dtype=Real), use_art_stress: int, art_n: Real, corrected: int,
-                        hg: Real, li: mat33, hg_grad_v: wp.array(dtype=mat33), xsph: Real, p: SPHParams):
-        """The grid scan's neighbour j of i, from the particle arrays: ``pair_contribution``; zero
-        outside the support."""
-        hij = Real(0.5) * (hi + h[j])
-        rij = xi - x[j]
-        r = wp.length(rij)
-        if j == i or r >= Real(SUPPORT) * hij or r <= Real(0.0):
-            return vec3(), Real(0.0), Real(0.0), vec3()
-        rj = mat33()
-        spj = Real(0.0)
-        ofj = Real(0.0)
-        if wp.static(ART):
-            if use_art_stress != 0:
-                rj = art_stress[j]
-                spj = spacing[j]
-                ofj = art_offset[j]
-        lj = mat33()
-        if wp.static(HG):
-            if hg > Real(0.0):
-                lj = hg_grad_v[j]
-        return pair_contribution(rij, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li, v[j], mass[j], rho[j],
-                                 sound_speed[j],
-                                 spj, ofj, stress_term[j], rj, lj, use_art_stress, art_n, corrected, hg, xsph, p)
-
-    @wp.func(module=M)
     def packed_tensors(packed: wp.array(dtype=vec4), j: int, n: int):
         """sigma/rho^2 B and R of particle ``j`` from ``packed`` (n particles; R = 0 without ``art``)."""
         q3 = load4(packed, 3 * n + j)
@@ -429,6 +398,58 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         return ri, li
 
     @wp.func(module=M)
+    def stress_tensors(j: int, packed: wp.array(dtype=vec4), stress_term: wp.array(dtype=mat33),
+                       art_stress: wp.array(dtype=mat33), use_art_stress: int):
+        """sigma/rho^2 B and R (zero without artificial stress) of particle ``j`` for the grid-scan
+        and image kernels: from ``packed`` where the caller wrote it (a neighbour list exists;
+        kernels/particle.py then leaves ``stress_term`` and ``art_stress`` unwritten), else from
+        the arrays. The packed values are the arrays' bits (``pack_particle`` copies them)."""
+        t = mat33()
+        rt = mat33()
+        if packed.shape[0] > 0:
+            t, rt = packed_tensors(packed, j, packed.shape[0] // wp.static(ROW))
+            if wp.static(ART):
+                if use_art_stress == 0:
+                    rt = mat33()
+        else:
+            t = stress_term[j]
+            if wp.static(ART):
+                if use_art_stress != 0:
+                    rt = art_stress[j]
+        return t, rt
+
+    @wp.func(module=M)
+    def neighbour_terms(j: int, i: int, xi: vec3, vi: vec3, hi: Real, inv_hi: Real, wi: Real, ti: mat33, ri: mat33,
+                        spi: Real, ofi: Real, ci: Real, rhoi: Real, x: wp.array(dtype=vec3), v: wp.array(dtype=vec3),
+                        h: wp.array(dtype=Real), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
+                        sound_speed: wp.array(dtype=Real), stress_term: wp.array(dtype=mat33),
+                        art_stress: wp.array(dtype=mat33), spacing: wp.array(dtype=Real),
+                        art_offset: wp.array(dtype=Real), use_art_stress: int, art_n: Real, corrected: int,
+                        hg: Real, li: mat33, hg_grad_v: wp.array(dtype=mat33), xsph: Real,
+                        packed: wp.array(dtype=vec4), p: SPHParams):
+        """The grid scan's neighbour j of i, from the particle arrays (the tensors by
+        ``stress_tensors``): ``pair_contribution``; zero outside the support."""
+        hij = Real(0.5) * (hi + h[j])
+        rij = xi - x[j]
+        r = wp.length(rij)
+        if j == i or r >= Real(SUPPORT) * hij or r <= Real(0.0):
+            return vec3(), Real(0.0), Real(0.0), vec3()
+        tj, rj = stress_tensors(j, packed, stress_term, art_stress, use_art_stress)
+        spj = Real(0.0)
+        ofj = Real(0.0)
+        if wp.static(ART):
+            if use_art_stress != 0:
+                spj = spacing[j]
+                ofj = art_offset[j]
+        lj = mat33()
+        if wp.static(HG):
+            if hg > Real(0.0):
+                lj = hg_grad_v[j]
+        return pair_contribution(rij, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li, v[j], mass[j], rho[j],
+                                 sound_speed[j],
+                                 spj, ofj, tj, rj, lj, use_art_stress, art_n, corrected, hg, xsph, p)
+
+    @wp.func(module=M)
     def store(i: int, a: vec3, de: Real, mu_max: Real, xs: vec3, xsph: Real, hi: Real, ci: Real, rhoi: Real,
               material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams), p: SPHParams,
               accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real), mu_signal: wp.array(dtype=Real),
@@ -470,8 +491,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                         mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
                         xsph_velocity: wp.array(dtype=vec3), packed: wp.array(dtype=vec4)):
         """packed[k n + i], k = 0 .. ROW - 1: particle i's (x, h), (v, m), (rho, c, spacing, offset),
-        sigma/rho^2 B and (with ``art``) R, four values to a vector."""
+        sigma/rho^2 B and (with ``art``) R, four values to a vector (nothing where ``packed`` is empty)."""
         i = wp.tid()
+        if packed.shape[0] == 0:
+            return
         rt = mat33()
         if wp.static(ART):
             if use_art_stress != 0:
@@ -571,10 +594,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         hi = h[i]
         rhoi = rho[i]
         ci = sound_speed[i]
-        ti = stress_term[i]
+        ti, ri = stress_tensors(i, packed, stress_term, art_stress, use_art_stress)
         spi = spacing[i]
         ofi = art_offset[i]
-        ri, li = particle_tensors(i, art_stress, use_art_stress, hg_grad_v, hourglass)
+        _, li = particle_tensors(i, art_stress, 0, hg_grad_v, hourglass)
         inv_hi, wi = row_constants(hi, spi, use_art_stress, p)
         a = vec3()
         de = Real(0.0)
@@ -583,7 +606,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
             da, dde, mu, dxs = neighbour_terms(j, i, xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
                                                rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                               use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, xsph, p)
+                                               use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, xsph,
+                                               packed, p)
             a += da
             de += dde
             mu_max = wp.max(mu_max, mu)
@@ -628,10 +652,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         for k in range(planes.shape[0]):
             plane = planes[k]
             if B.plane_distance(plane, xi) < radius:
-                ti = stress_term[i]
+                ti, ri = stress_tensors(i, packed, stress_term, art_stress, use_art_stress)
                 spi = spacing[i]
                 ofi = art_offset[i]
-                ri, li = particle_tensors(i, art_stress, use_art_stress, hg_grad_v, hourglass)
+                _, li = particle_tensors(i, art_stress, 0, hg_grad_v, hourglass)
                 P = B.reflection(plane)
                 q = B.mirror_point(plane, xi)
                 a_img = vec3()
@@ -640,10 +664,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                     rij = P @ (q - x[j])  # x_i - image(x_j)
                     r = wp.length(rij)
                     if r < Real(SUPPORT) * hij and r > Real(0.0):
-                        rj = zero
+                        tj, rj = stress_tensors(j, packed, stress_term, art_stress, use_art_stress)
                         if wp.static(ART):
                             if use_art_stress != 0:
-                                rj = P @ art_stress[j] @ P
+                                rj = P @ rj @ P
                         # the image's sigma/rho^2 B is P (sigma_j/rho_j^2 B_j) P, since P P = I
                         lbar = zero
                         if wp.static(HG):
@@ -655,7 +679,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                             if use_art_stress != 0:
                                 inv_ws = pair_weight(Real(0.5) * (spi + spacing[j]), inv_h, p)
                         vij = vi - P @ v[j]
-                        force, de_j, mu, wr = pair_terms(rij, hij, inv_h, vij, ti, P @ stress_term[j] @ P, ri,
+                        force, de_j, mu, wr = pair_terms(rij, hij, inv_h, vij, ti, P @ tj @ P, ri,
                                                          rj, use_art_stress, inv_ws, Real(0.5) * (ofi + art_offset[j]),
                                                          art_n, corrected, ci, sound_speed[j], rhoi, rho[j], hourglass,
                                                          lbar, xsph, p)
@@ -677,8 +701,9 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none),
         each with its threads per particle (launch dimension ``factor`` x n); without ``pack``
         the caller has written ``packed`` (the stepper: kernels/particle.py, as it computes the
-        stress)."""
-        kernels = (([(pack_neighbours, 1)] if pack else []) + [(momentum_energy_list, LANES)]) if capacity > 0 else []
+        stress). Where ``packed`` is not empty every kernel reads the tensors from it
+        (``stress_tensors``), so it is packed also without a list."""
+        kernels = ([(pack_neighbours, 1)] if pack else []) + ([(momentum_energy_list, LANES)] if capacity > 0 else [])
         kernels.append((momentum_energy_scan, 1))
         if images:
             kernels.append((momentum_energy_images, 1))

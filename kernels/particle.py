@@ -59,10 +59,11 @@ def build(precision: str) -> SimpleNamespace:
         """With ``advance``, rho (if ``continuity``) and S (if ``use_strength``) are advanced a
         whole step and S returned to the yield surface; without (the initial evaluation) they
         stay. Then p and c from rho and ``internal_energy``, the damage rate (``use_damage``),
-        sigma / rho^2 [B] (``corrected``) and, where ``art_epsilon`` > 0, the artificial stress R;
-        where ``packed`` is not empty, the momentum loop's packed neighbour data of the particle
-        (``packed_rows`` planes: kernels/momentum_energy.py ``pack_particle``), with x and v the
-        positions and velocities that loop sees."""
+        sigma / rho^2 [B] (``corrected``) and, where ``art_epsilon`` > 0, the artificial stress R:
+        where ``packed`` is not empty, into the momentum loop's packed neighbour data of the
+        particle (``packed_rows`` planes: kernels/momentum_energy.py ``pack_particle``, with x and
+        v the positions and velocities that loop sees), which every momentum kernel then reads
+        (``stress_tensors``), else into ``stress_term`` and ``art_stress``."""
         i = wp.tid()
         m = materials[material_id[i]]
         d = Real(dt[0])
@@ -106,13 +107,15 @@ def build(precision: str) -> SimpleNamespace:
         t = sigma / (rho * rho)
         if corrected != 0:
             t = t @ correction[i]
-        stress_term[i] = t
         R = mat33()
         if art_epsilon > Real(0.0):
             R = St.artificial_stress_of(sigma, rho, art_epsilon, m.shear_modulus)
-            art_stress[i] = R
-        if packed.shape[0] > 0:
+        if packed.shape[0] > 0:  # (then every momentum kernel reads the tensors from packed)
             Me.pack_particle(packed, i, x.shape[0], packed_rows, x[i], h[i], v[i], mass[i], rho, pc[1], spacing[i],
                              art_offset[i], t, R)
+        else:
+            stress_term[i] = t
+            if art_epsilon > Real(0.0):
+                art_stress[i] = R
 
     return SimpleNamespace(update_particles=update_particles)

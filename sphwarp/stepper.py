@@ -197,8 +197,10 @@ class Stepper:
         # Scratch: the predicted fields the rates are evaluated at, and the pair loops' per-particle inputs.
         self.v_pred = wp.zeros(n, dtype=T.vec3, device=self.device)
         self.e_pred = wp.zeros(n, dtype=T.Real, device=self.device)
-        self.stress_term = wp.zeros(n, dtype=T.mat33, device=self.device)  # sigma/rho^2 B
-        self.art_stress = wp.zeros(n, dtype=T.mat33, device=self.device)
+        # sigma/rho^2 B and R, where no packed data holds them (no neighbour list)
+        unpacked = 0 if config.neighbor_list else n
+        self.stress_term = wp.zeros(unpacked, dtype=T.mat33, device=self.device)
+        self.art_stress = wp.zeros(unpacked, dtype=T.mat33, device=self.device)
         self.correction = wp.zeros(n, dtype=T.mat33, device=self.device)  # B_i (gradient_correction)
         self.mu_signal = wp.zeros(n, dtype=T.Real, device=self.device)  # max_j |mu_ij|, for the image kernel
         # what the list loops gather per neighbour, packed for vector loads (kernels/gather.py)

@@ -119,12 +119,14 @@ def separately(precision, device, a, flags):
     return o
 
 
-def fused(precision, device, a, flags):
+def fused(precision, device, a, flags, pack=True):
+    """update_particles; with ``pack``, sigma/rho^2 B and R go into the packed planes only (as in a
+    run with a neighbour list), without it into stress_term and art_stress."""
     T = real_types(precision)
     K = particle_kernels.build(precision).update_particles
     o = zeros_like_outputs(T, device)
     rows = momentum_kernels.PACKED_ROW[True]
-    packed = wp.zeros(rows * N, dtype=wp.types.vector(4, T.Real), device=device)
+    packed = wp.zeros(rows * N if pack else 0, dtype=wp.types.vector(4, T.Real), device=device)
     values = {**a, **o, **flags, "art_epsilon": T.Real(flags["art_epsilon"]), "packed_rows": rows, "packed": packed}
     wp.launch(K, dim=N, inputs=[values[arg.label] for arg in K.adj.args], device=device)
     return o, packed
@@ -173,9 +175,16 @@ def test_update_particles_equals_the_separate_kernels(case, precision, device):
     a_new = inputs(precision, device, np.random.default_rng(7))
     before = {k: v.numpy().copy() for k, v in a_ref.items()}
     want = separately(precision, device, a_ref, flags)
-    got, packed = fused(precision, device, a_new, flags)
-    # the packed neighbour data: exact copies, as the momentum loop's packing kernel makes them
+    got, _ = fused(precision, device, a_new, flags, pack=False)
+    # with a list, the packed neighbour data: exact copies, as the momentum loop's packing kernel
+    # makes them from the tensors the kernel writes without a list, which it then leaves alone
+    a_packed = inputs(precision, device, np.random.default_rng(7))
+    got_packed, packed = fused(precision, device, a_packed, flags, pack=True)
     np.testing.assert_array_equal(packed.numpy(), packed_separately(precision, device, a_new, got, flags).numpy())
+    for name in ("stress_term", "art_stress"):
+        assert not np.any(got_packed[name].numpy()), name
+    for name in ("pressure", "sound_speed", "damage_rate", "stress_rate", "dt_signal"):
+        np.testing.assert_array_equal(got_packed[name].numpy(), got[name].numpy(), err_msg=name)
     for name in ("density", "density_carry", "deviatoric_stress", "plastic_strain", "active_flaws"):
         assert_fields_equal(name, a_new[name].numpy(), a_ref[name].numpy(), precision)
     for name in want:
