@@ -348,6 +348,15 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         return mj * force, mj * de_j, mu, (-mj * wr) * vij
 
     @wp.func(module=M)
+    def hourglass_gradient(i: int, hg_grad_v: wp.array(dtype=mat33), hourglass: Real) -> mat33:
+        """L_i for the hourglass viscosity (zero without it)."""
+        li = mat33()
+        if wp.static(HG):
+            if hourglass > Real(0.0):
+                li = hg_grad_v[i]
+        return li
+
+    @wp.func(module=M)
     def packed_tensors(packed: wp.array(dtype=vec4), j: int, n: int):
         """sigma/rho^2 B and R of particle ``j`` from ``packed`` (n particles; R = 0 without ``art``)."""
         q3 = load4(packed, 3 * n + j)
@@ -375,27 +384,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         q1 = load4(packed, n + j)
         q2 = load4(packed, 2 * n + j)
         tj, rj = packed_tensors(packed, j, n)
-        lj = mat33()
-        if wp.static(HG):
-            if hg > Real(0.0):
-                lj = hg_grad_v[j]
+        lj = hourglass_gradient(j, hg_grad_v, hg)
         return pair_contribution(rij, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li,
                                  vec3(q1[0], q1[1], q1[2]), q1[3], q2[0], q2[1], q2[2], q2[3], tj, rj, lj,
                                  use_art_stress, art_n, corrected, hg, xsph, p)
-
-    @wp.func(module=M)
-    def particle_tensors(i: int, art_stress: wp.array(dtype=mat33), use_art_stress: int,
-                         hg_grad_v: wp.array(dtype=mat33), hourglass: Real):
-        """R_i (zero without artificial stress) and L_i (zero without hourglass viscosity)."""
-        ri = mat33()
-        li = mat33()
-        if wp.static(ART):
-            if use_art_stress != 0:
-                ri = art_stress[i]
-        if wp.static(HG):
-            if hourglass > Real(0.0):
-                li = hg_grad_v[i]
-        return ri, li
 
     @wp.func(module=M)
     def stress_tensors(j: int, packed: wp.array(dtype=vec4), stress_term: wp.array(dtype=mat33),
@@ -441,10 +433,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
             if use_art_stress != 0:
                 spj = spacing[j]
                 ofj = art_offset[j]
-        lj = mat33()
-        if wp.static(HG):
-            if hg > Real(0.0):
-                lj = hg_grad_v[j]
+        lj = hourglass_gradient(j, hg_grad_v, hg)
         return pair_contribution(rij, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li, v[j], mass[j], rho[j],
                                  sound_speed[j],
                                  spj, ofj, tj, rj, lj, use_art_stress, art_n, corrected, hg, xsph, p)
@@ -540,10 +529,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         ofi = q2[3]
         ti, ri = packed_tensors(packed, i, n)
         inv_hi, wi = row_constants(hi, spi, use_art_stress, p)
-        li = mat33()
-        if wp.static(HG):
-            if hourglass > Real(0.0):
-                li = hg_grad_v[i]
+        li = hourglass_gradient(i, hg_grad_v, hourglass)
         a = vec3()
         de = Real(0.0)
         mu_max = Real(0.0)
@@ -597,7 +583,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         ti, ri = stress_tensors(i, packed, stress_term, art_stress, use_art_stress)
         spi = spacing[i]
         ofi = art_offset[i]
-        _, li = particle_tensors(i, art_stress, 0, hg_grad_v, hourglass)
+        li = hourglass_gradient(i, hg_grad_v, hourglass)
         inv_hi, wi = row_constants(hi, spi, use_art_stress, p)
         a = vec3()
         de = Real(0.0)
@@ -655,7 +641,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 ti, ri = stress_tensors(i, packed, stress_term, art_stress, use_art_stress)
                 spi = spacing[i]
                 ofi = art_offset[i]
-                _, li = particle_tensors(i, art_stress, 0, hg_grad_v, hourglass)
+                li = hourglass_gradient(i, hg_grad_v, hourglass)
                 P = B.reflection(plane)
                 q = B.mirror_point(plane, xi)
                 a_img = vec3()
