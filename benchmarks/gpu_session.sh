@@ -22,7 +22,8 @@
 #   sweep    4e6 and 2e7 particles (environment from SWEEP_ENV, e.g. "SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1")
 #   part     (2026-12-19) the defaults at 1e6 in float32 beside base_pkg, float64, the new code's CUDA tests,
 #            kernel_times in float32 if time is left
-#   mini     (a few minutes) the defaults at 1e6 in float32 and float64, the CUDA tests of the atomics and fused passes
+#   mini     (a few minutes) the cell list's CUDA tests, the defaults at 1e6 in float32 (and base_pkg's) and float64,
+#            the CUDA tests of the atomics and fused passes
 #   part64   float64 at 1e6 beside base_pkg, the CUDA tests of the list, atomics and pair kernels,
 #            kernel_times in float32
 #   part2    kernel_times in float32 and float64, float64 at blocks of 128 and 192 threads, float32 at 128 with 72 registers, skins 0.05, 0.15, 0.2
@@ -158,8 +159,8 @@ if [[ +$mode+ == *+part+* ]]; then  # 2026-12-19, one short session: HEAD and ba
   t=$(( $(left) - 15 )); (( t > 200 )) && t=200
   log "start CUDA tests of the list, the atomics, the pair kernels (limit $t s)"
   timeout $t python3 -m pytest -q -n 14 -p no:cacheprovider tests/test_atomics.py tests/test_neighbor_list.py \
-    tests/test_particle_update.py tests/test_kernels_bruteforce.py \
-    -k "cuda and (atomics or list or stale or skin or specialised or xsph or momentum or update)" \
+    tests/test_particle_update.py tests/test_kernels_bruteforce.py tests/test_cells.py \
+    -k "cuda and (atomics or list or stale or skin or specialised or xsph or momentum or update or cells or hash or query or nan)" \
     > "$R/pytest_new.log" 2>&1
   log "end CUDA tests rc=$?"; tail -3 "$R/pytest_new.log"
   if (( $(left) > 110 )); then
@@ -169,9 +170,17 @@ if [[ +$mode+ == *+part+* ]]; then  # 2026-12-19, one short session: HEAD and ba
     log "end kernel_times rc=$?"; grep -E "^\|" "$R/kernel_times_float32.log" | head -16
   fi
 fi
-if [[ +$mode+ == *+mini+* ]]; then  # a few minutes only: the defaults at 1e6 in both precisions, the atomics' CUDA tests
+if [[ +$mode+ == *+mini+* ]]; then  # a few minutes only: the cell list's CUDA tests, the defaults at 1e6 in both precisions
+  t=$(( $(left) - 200 )); (( t > 120 )) && t=120
+  if (( t > 30 )); then
+    log "start CUDA tests of the cell list (limit $t s)"
+    timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_cells.py tests/test_neighbor_list.py \
+      -k "cuda and (cells or Cells or skip or list_matches)" > "$R/pytest_cells.log" 2>&1
+    log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cells.log"
+  fi
   B3="--sizes ${SESSION_SIZE:-1e6} --steps 10 --repeats 3"
   bench defaults 100 -- $B3 --precisions float32
+  bench base_defaults 90 -- $B3 --precisions float32
   bench float64 100 -- $B3 --precisions float64
   t=$(( $(left) - 10 )); (( t > 120 )) && t=120
   if (( t > 30 )); then

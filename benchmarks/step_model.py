@@ -12,9 +12,10 @@ CPU with ``wp.launch`` recorded; for every launch of the step:
   every re-read hit a cache: the least DRAM traffic the step can have. The neighbour list counts
   the entries its rows hold (4 bytes each). Grid-scan and mirror-image kernels count only their
   row test (4 bytes per particle) plus full traffic for the rows they compute (overflowing rows).
-  ``wp.HashGrid.build`` is not a launch: it is modelled as a key per point and a radix sort of
-  (key, index) pairs, 12 + 8 + 4 x 16 + 8 bytes per particle, on the list's builds only where
-  the stepper skips it while the list lives (``Stepper.skip_grid``).
+  The cell list's build (kernels/cells.py) counts on the list's builds only where the stepper
+  skips it while the list lives (``Stepper.skip_grid``: its kernels return at once otherwise);
+  its tiled scans of the cell table (``wp.launch_tiled``, not recorded) are left out: 8 bytes
+  a cell, about 2 us a step at 1e6 on an H100 with a build every 5 steps.
 - flops: the kernel's PTX, compiled here by NVRTC for sm_90 (the build the stepper uses on
   CUDA), counted the way Nsight Compute counts them (add, sub, mul: 1; fma: 2; at the PTX level,
   so a division or a square root is one special instruction, listed apart). Instructions of a
@@ -49,8 +50,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 #: H100 SXM5 80 GB: HBM3 bandwidth (B/s), non-tensor FP32 and FP64 peaks (flop/s), from NVIDIA's
 #: H100 datasheet; the launch cost of a kernel node in a CUDA graph (s), a typical measured value.
 CARDS = {"H100 SXM": {"bandwidth": 3.35e12, "float32": 66.9e12, "float64": 33.5e12, "launch": 1.5e-6}}
-#: modelled bytes per particle of wp.HashGrid.build: positions, (key, index), 4 radix passes of 16 B, cell ranges
-HASHGRID_BYTES = 12 + 8 + 4 * 16 + 8
 
 FLOPS = {"add": 1, "sub": 1, "mul": 1, "fma": 2}
 SPECIAL = ("sqrt", "rsqrt", "rcp", "div", "ex2", "lg2", "sin", "cos")
@@ -260,8 +259,7 @@ def grid_candidates(x: np.ndarray, cell: float) -> float:
 
 def resident_arrays(sim) -> dict[str, int]:
     """Bytes of every Warp array a simulation holds (states, model, stepper scratch, neighbour
-    grid and list), by owner, each array once; the hash grid's own buffers are modelled (a key,
-    an index and their sort buffers per point, 16 bytes, plus two ints per cell)."""
+    grid and list, the cell list's included), by owner, each array once."""
     seen: set = set()
     out: dict[str, int] = {}
 
@@ -284,9 +282,6 @@ def resident_arrays(sim) -> dict[str, int]:
     walk("neighbour grid and list", sim.stepper.grid)
     walk("stepper scratch", sim.stepper)
     walk("clock", sim.clock)
-    g = sim.stepper.grid.grid
-    cells = int(np.prod([getattr(g, f"_dim_{a}", 0) for a in "xyz"]))
-    out["hash grid (modelled)"] = 16 * sim.n_particles + 8 * cells
     return out
 
 
@@ -363,6 +358,9 @@ def model(size: float, precision: str, card: str, builds_per_step: float = 0.2) 
         nbytes, per_arg = launch_bytes(rec, n, listed, off)
         if name == "build_neighbor_list":  # it builds only when the skin is used up (early exit otherwise)
             nbytes, flops = builds_per_step * nbytes, builds_per_step * flops
+        if rec["kernel"].module.name.startswith("sphwarp.kernels.cells"):  # the cells: with the list's builds
+            share = builds_per_step if st.skip_grid and st.grid.verlet else 1.0
+            nbytes, flops = share * nbytes, share * flops
         # what the neighbour loops gather from the caches (L1 or L2; counted once in nbytes above)
         elem = wp.types.type_size_in_bytes(st.k_pairs.vec4)
         gathered = {"momentum_energy_list": listed * cuda_builds[0].row * elem,
@@ -376,12 +374,6 @@ def model(size: float, precision: str, card: str, builds_per_step: float = 0.2) 
                      "unroll": unroll, "bytes_by_argument": {k: v / n for k, v in per_arg.items()},
                      "floor_us_at_1e6": 1e6 / n * max(t_mem, t_flop) * 1e6,
                      "bound": "memory" if t_mem >= t_flop else "compute"})
-    # with a live Verlet list the grid is built only on the list's builds (Stepper.build_neighbours)
-    grid_share = builds_per_step if st.skip_grid and st.grid.verlet else 1.0
-    rows.append({"kernel": "HashGrid.build (modelled)", "dim": n, "bytes_per_particle": grid_share * HASHGRID_BYTES,
-                 "gathered_bytes_per_particle": 0.0,
-                 "flops_per_particle": 0.0, "iterations": 0.0,
-                 "floor_us_at_1e6": grid_share * 1e6 * HASHGRID_BYTES / c["bandwidth"] * 1e6, "bound": "memory"})
     launches = len(rows)
     floor_s = sum(r["floor_us_at_1e6"] for r in rows) * 1e-6 + launches * c["launch"]
     return {"card": card, "precision": precision, "particles": n, "listed_per_row": listed,

@@ -11,7 +11,7 @@ wp.config.log_level = wp.LOG_ERROR
 
 #: Every file of device code; each has ``build(precision)``.
 KERNEL_FILES = ("sph_kernel", "density", "eos", "strength", "damage", "momentum_energy", "integrate", "boundary",
-                "diagnostics", "fragments", "neighbor_list", "reorder", "particle", "fpmode")
+                "diagnostics", "fragments", "cells", "neighbor_list", "reorder", "particle", "fpmode")
 
 
 def modules(precision: str) -> list:

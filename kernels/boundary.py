@@ -4,7 +4,7 @@ A rigid frictionless wall and a symmetry plane are the same thing to SPH: every 
 within the support 2h of the plane sees the mirror images of its neighbours (Libersky et al.
 1993, sec. 3.3, "ghost particles"), with position x' = P x + 2 d n, velocity v' = P v and stress
 sigma' = P sigma P, P = I - 2 n n^T the reflection through the plane n.x = d. The images are
-never stored: pair loops query the hash grid around the mirror point P x_i + 2 d n and
+never stored: pair loops query the cells around the mirror point P x_i + 2 d n and
 transform the neighbours they find. Images supply the density and the pressure a body needs
 at the wall, and no normal velocity can cross it.
 

@@ -16,8 +16,8 @@ velocity-gradient loop is three kernels like the momentum loop's (``gradient_ker
 pre-pass that packs what the list loop gathers: the stored neighbour list
 (kernels/neighbor_list.py), a grid scan for the particles the list does not hold, and the mirror
 images, which finish (the inverse of M needs every neighbour's term).
-List and scan visit the same neighbours in the same order. Particles are visited in hash-grid
-cell order (``hash_grid_point_id``) for memory locality.
+List and scan visit the same neighbours in the same order. Particles are visited in
+cell order (kernels/cells.py ``point_id``) for memory locality.
 """
 
 import functools
@@ -25,7 +25,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import boundary, gather, neighbor_list, sph_kernel
+from . import boundary, cells, gather, neighbor_list, sph_kernel
 from . import lanes as lanes_kernels
 from .types import module_name, real_types
 
@@ -39,18 +39,20 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
     K = sph_kernel.build(precision, kernel_type, dimension)
     B = boundary.build(precision)
     Plane = B.Plane
+    CL = cells.build(precision)
+    Cells = CL.Cells
     M = module_name("density", precision) + ("" if kernel_type is None else f".k{kernel_type}d{dimension}")
     SUPPORT = sph_kernel.SUPPORT  # plain float: see sph_kernel.build
 
     @wp.kernel(module=M)
-    def summation_density(grid: wp.uint64, x: wp.array(dtype=vec3), mass: wp.array(dtype=Real),
+    def summation_density(grid: Cells, x: wp.array(dtype=vec3), mass: wp.array(dtype=Real),
                           h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
                           p: SPHParams,
                           # outputs
                           rho: wp.array(dtype=Real)):
         """rho_i = sum_j m_j W(|x_i - x_j|, (h_i + h_j)/2)  (kg/m^d), images included."""
         tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = CL.point_id(grid, tid)
         xi = x[i]
         hi = h[i]
         radius = Real(SUPPORT) * h_max[0]
@@ -60,11 +62,15 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
             if img > 0:
                 q = B.mirror_point(planes[img - 1], xi)
             if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
-                for j in wp.hash_grid_query(grid, q, radius):
-                    hij = Real(0.5) * (hi + h[j])
-                    r = wp.length(q - x[j])  # |x_i - image(x_j)| = |image(x_i) - x_j|
-                    if r < Real(SUPPORT) * hij:
-                        total += mass[j] * K.kernel_w(r, hij, p)
+                qc, qlo, qhi = CL.query_box(grid, q, radius)
+                while CL.box_more(qc, qlo, qhi):
+                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+                    while qk < qe:
+                        j, qk = CL.take(grid, qk)
+                        hij = Real(0.5) * (hi + h[j])
+                        r = wp.length(q - x[j])  # |x_i - image(x_j)| = |image(x_i) - x_j|
+                        if r < Real(SUPPORT) * hij:
+                            total += mass[j] * K.kernel_w(r, hij, p)
         rho[i] = total
 
     @wp.func(module=M)
@@ -127,7 +133,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
     n 4-vectors, one vector load each; planes, not rows, for the reason ``pair_kernels`` gives), ``velocity_gradient_list`` walks the stored neighbour list, ``velocity_gradient_scan`` scans the
-    hash grid for the rows the list does not hold, and ``velocity_gradient_images`` adds the mirror
+    cells for the rows the list does not hold, and ``velocity_gradient_images`` adds the mirror
     images and finishes. Without ``images`` (no code for them: fewer registers), the first two
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
     ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``);
@@ -143,6 +149,8 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     D = build(precision, kernel_type, dimension)
     load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
+    CL = cells.build(precision)
+    Cells = CL.Cells
     Plane = B.Plane
     _, _, _, lane_sum33 = lanes_kernels.build(precision)
     LANES = lanes_kernels.require(lanes)
@@ -163,7 +171,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
             correction[i] = Mc
 
     @wp.kernel(module=M)
-    def pack_gradient(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+    def pack_gradient(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                       nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                       v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
                       h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
@@ -181,7 +189,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         packed[n + i] = vec4(vi[0], vi[1], vi[2], mass[i] / rho[i])
 
     @wp.kernel(module=M, cuda_max_registers=max_registers)
-    def velocity_gradient_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+    def velocity_gradient_list(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                                nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                                v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
                                h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
@@ -225,7 +233,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
     @wp.kernel(module=M)
-    def velocity_gradient_scan(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+    def velocity_gradient_scan(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                                nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                                v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
                                h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), planes: wp.array(dtype=Plane),
@@ -243,16 +251,20 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         hi = h[i]
         L = mat33()
         Mc = mat33()
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            if j != i:
-                dL, dM = D.gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi,
-                                          corrected, p)
-                L += dL
-                Mc -= dM
+        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                if j != i:
+                    dL, dM = D.gradient_terms(xi - x[j], Real(0.5) * (hi + h[j]), mass[j] / rho[j], v[j] - vi,
+                                              corrected, p)
+                    L += dL
+                    Mc -= dM
         store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
     @wp.kernel(module=M)
-    def velocity_gradient_images(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32),
+    def velocity_gradient_images(grid: Cells, nbr: wp.array2d(dtype=wp.int32),
                                  nbr_count: wp.array(dtype=wp.int32), nbr_capacity: int,
                                  nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                                  v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
@@ -276,12 +288,16 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
             if B.plane_distance(plane, xi) < radius:
                 P = B.reflection(plane)
                 q = B.mirror_point(plane, xi)
-                for j in wp.hash_grid_query(grid, q, radius):
-                    # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
-                    dL, dM = D.gradient_terms(P @ (q - x[j]), Real(0.5) * (hi + h[j]), mass[j] / rho[j],
-                                              P @ v[j] - vi, corrected, p)
-                    L += dL
-                    Mc -= dM
+                qc, qlo, qhi = CL.query_box(grid, q, radius)
+                while CL.box_more(qc, qlo, qhi):
+                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+                    while qk < qe:
+                        j, qk = CL.take(grid, qk)
+                        # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)
+                        dL, dM = D.gradient_terms(P @ (q - x[j]), Real(0.5) * (hi + h[j]), mass[j] / rho[j],
+                                                  P @ v[j] - vi, corrected, p)
+                        L += dL
+                        Mc -= dM
         D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
     def sequence(capacity: int, pack: bool = True) -> list:

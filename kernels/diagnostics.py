@@ -4,7 +4,7 @@
   the particle left the domain box; per bit, how many particles have it (integer atomics only,
   so the counts are deterministic).
 - ``neighbour_count``: the number of neighbours (r < 2 h_ij) of each particle through the
-  stepper's hash grid, and their maximum.
+  stepper's cell list, and their maximum.
 - ``body_overlap``: particles closer than half a lattice spacing to a particle of another body
   (bodies overlapping at the start).
 
@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import sph_kernel
+from . import cells, sph_kernel
 from .types import module_name, real_types
 
 #: Bit index -> what it flags (the watchdog names fields with it).
@@ -30,6 +30,8 @@ def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, vec3, mat33 = T.Real, T.vec3, T.mat33
     M = module_name("diagnostics", precision)
+    CL = cells.build(precision)
+    Cells = CL.Cells
     SUPPORT = sph_kernel.SUPPORT
 
     @wp.kernel(module=M)
@@ -70,39 +72,47 @@ def build(precision: str) -> SimpleNamespace:
         flags[i] = f
 
     @wp.kernel(module=M)
-    def neighbour_count(grid: wp.uint64, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
+    def neighbour_count(grid: Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
                         h_max: wp.array(dtype=Real),
                         # outputs
                         count: wp.array(dtype=wp.int32), max_count: wp.array(dtype=wp.int32)):
         """count[i] = #{j != i : |x_i - x_j| < 2 (h_i + h_j)/2}; max_count[0] = max over i."""
         tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = CL.point_id(grid, tid)
         xi = x[i]
         hi = h[i]
         n = int(0)
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            if j != i:
-                if wp.length(xi - x[j]) < Real(SUPPORT) * Real(0.5) * (hi + h[j]):
-                    n = n + 1
+        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                if j != i:
+                    if wp.length(xi - x[j]) < Real(SUPPORT) * Real(0.5) * (hi + h[j]):
+                        n = n + 1
         count[i] = n
         wp.atomic_max(max_count, 0, n)
 
     @wp.kernel(module=M)
-    def body_overlap(grid: wp.uint64, x: wp.array(dtype=vec3), body: wp.array(dtype=wp.int32),
+    def body_overlap(grid: Cells, x: wp.array(dtype=vec3), body: wp.array(dtype=wp.int32),
                      body_dx: wp.array(dtype=Real), h_max: wp.array(dtype=Real),
                      # outputs
                      partner: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32)):
         """partner[i] = a particle of another body closer than 0.5 min(dx_i, dx_j), else -1."""
         tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = CL.point_id(grid, tid)
         xi = x[i]
         bi = body[i]
         found = int(-1)
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            bj = body[j]
-            if bj != bi and found < 0:
-                if wp.length(xi - x[j]) < Real(0.5) * wp.min(body_dx[bi], body_dx[bj]):
-                    found = j
+        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                bj = body[j]
+                if bj != bi and found < 0:
+                    if wp.length(xi - x[j]) < Real(0.5) * wp.min(body_dx[bi], body_dx[bj]):
+                        found = j
         partner[i] = found
         if found >= 0:
             wp.atomic_add(count, 0, 1)

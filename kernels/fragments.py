@@ -27,7 +27,7 @@ its component: the result does not depend on the order in which threads run (int
 min is order-independent), so it is identical on every device, run after run, and in float32
 and float64 (up to pairs exactly at the link distance).
 
-Particles are visited in hash-grid cell order (``hash_grid_point_id``), as in density.py.
+Particles are visited in cell order (kernels/cells.py ``point_id``), as in density.py.
 Mirror planes play no part: an image is no particle of a fragment.
 """
 
@@ -36,6 +36,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import cells
 from .types import module_name, real_types
 
 
@@ -44,6 +45,8 @@ def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, vec3 = T.Real, T.vec3
     M = module_name("fragments", precision)
+    CL = cells.build(precision)
+    Cells = CL.Cells
 
     @wp.func
     def find_root(label: wp.array(dtype=wp.int32), i: int):
@@ -74,31 +77,35 @@ def build(precision: str) -> SimpleNamespace:
             label[i] = -1
 
     @wp.kernel(module=M)
-    def hook(grid: wp.uint64, x: wp.array(dtype=vec3), h: wp.array(dtype=Real), link_factor: Real,
+    def hook(grid: Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real), link_factor: Real,
              radius: Real,
              # outputs
              label: wp.array(dtype=wp.int32), changed: wp.array(dtype=wp.int32)):
         """For each link |x_i - x_j| < link_factor (h_i + h_j)/2 between intact particles, j < i:
         hook the larger of the two roots under the smaller; changed[0] = 1 when that root had
         already been hooked by another thread (a race: the pass must be repeated).
-        ``radius`` >= link_factor max h (m) bounds the hash-grid query."""
+        ``radius`` >= link_factor max h (m) bounds the cells' query."""
         tid = wp.tid()
-        i = wp.hash_grid_point_id(grid, tid)
+        i = CL.point_id(grid, tid)
         if label[i] < 0:
             return
         xi = x[i]
         hi = h[i]
         half = Real(0.5) * link_factor
-        for j in wp.hash_grid_query(grid, xi, radius):
-            if j < i:  # each link once
-                if label[j] >= 0:
-                    if wp.length(xi - x[j]) < half * (hi + h[j]):
-                        ri = find_root(label, i)
-                        rj = find_root(label, j)
-                        if ri != rj:
-                            top = wp.max(ri, rj)
-                            if wp.atomic_min(label, top, wp.min(ri, rj)) != top:
-                                changed[0] = 1
+        qc, qlo, qhi = CL.query_box(grid, xi, radius)
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                if j < i:  # each link once
+                    if label[j] >= 0:
+                        if wp.length(xi - x[j]) < half * (hi + h[j]):
+                            ri = find_root(label, i)
+                            rj = find_root(label, j)
+                            if ri != rj:
+                                top = wp.max(ri, rj)
+                                if wp.atomic_min(label, top, wp.min(ri, rj)) != top:
+                                    changed[0] = 1
 
     @wp.kernel(module=M)
     def compress(label: wp.array(dtype=wp.int32)):

@@ -69,7 +69,7 @@ the corrected and the plain stress terms then cost the same.
 
 The pair loop is three kernels (``pair_kernels``), after a pre-pass that packs what the list loop
 gathers per neighbour for vector loads (kernels/gather.py): one walks the stored neighbour list
-(kernels/neighbor_list.py), one scans the hash grid for the particles the list does not hold (no
+(kernels/neighbor_list.py), one scans the cells for the particles the list does not hold (no
 list, or more neighbours than it has room for), one adds the mirror images near boundary planes
 and finishes with the CFL dt. One loop per kernel, and on CUDA no code for the terms a run does not
 use, keep the registers per thread down, and with them the warps a multiprocessor can hold to
@@ -81,7 +81,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import atomics, boundary, gather, neighbor_list, sph_kernel
+from . import atomics, boundary, cells, gather, neighbor_list, sph_kernel
 from . import lanes as lanes_kernels
 from .types import module_name, real_types
 
@@ -201,7 +201,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
     kernels/gather.py), ``momentum_energy_list`` walks the stored neighbour list,
-    ``momentum_energy_scan`` scans the hash grid for the rows the list does not hold (all rows
+    ``momentum_energy_scan`` scans the cells for the rows the list does not hold (all rows
     without a list, the overflowing ones with it), and ``momentum_energy_images`` adds the mirror
     images across boundary planes and the wall friction. The last kernel to run for a particle
     writes its CFL dt. The packed copies are exact, and the list and scan loops share the pair
@@ -238,6 +238,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     B = boundary.build(precision)
     E = build(precision)
     NL = neighbor_list.build(precision)
+    CL = cells.build(precision)
+    Cells = CL.Cells
     load4 = gather.build(precision)
     min_positive = atomics.build(precision)
     Plane = B.Plane
@@ -464,7 +466,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     # list kernel).
 
     @wp.kernel(module=M)
-    def pack_neighbours(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+    def pack_neighbours(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                         nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                         v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
                         h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
@@ -492,7 +494,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                         spacing[i], art_offset[i], stress_term[i], rt)
 
     @wp.kernel(module=M, cuda_max_registers=max_registers)
-    def momentum_energy_list(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+    def momentum_energy_list(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                              nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                              v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
                              h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
@@ -555,7 +557,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
               xsph_velocity)
 
     @wp.kernel(module=M)
-    def momentum_energy_scan(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
+    def momentum_energy_scan(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
                              nbr_capacity: int, nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                              v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
                              h: wp.array(dtype=Real), h_max: wp.array(dtype=Real), sound_speed: wp.array(dtype=Real),
@@ -589,21 +591,25 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         de = Real(0.0)
         mu_max = Real(0.0)
         xs = vec3()
-        for j in wp.hash_grid_query(grid, xi, Real(SUPPORT) * h_max[0]):
-            da, dde, mu, dxs = neighbour_terms(j, i, xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, x, v, h, mass,
-                                               rho, sound_speed, stress_term, art_stress, spacing, art_offset,
-                                               use_art_stress, art_n, corrected, hourglass, li, hg_grad_v, xsph,
-                                               packed, p)
-            a += da
-            de += dde
-            mu_max = wp.max(mu_max, mu)
-            if wp.static(XS):
-                xs += dxs
+        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                da, dde, mu, dxs = neighbour_terms(j, i, xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, x, v, h,
+                                                   mass, rho, sound_speed, stress_term, art_stress, spacing,
+                                                   art_offset, use_art_stress, art_n, corrected, hourglass, li,
+                                                   hg_grad_v, xsph, packed, p)
+                a += da
+                de += dde
+                mu_max = wp.max(mu_max, mu)
+                if wp.static(XS):
+                    xs += dxs
         store(i, a, de, mu_max, xs, xsph, hi, ci, rhoi, material_id, materials, p, accel, de_dt, mu_signal, dt_signal,
               xsph_velocity)
 
     @wp.kernel(module=M)
-    def momentum_energy_images(grid: wp.uint64, nbr: wp.array2d(dtype=wp.int32),
+    def momentum_energy_images(grid: Cells, nbr: wp.array2d(dtype=wp.int32),
                                nbr_count: wp.array(dtype=wp.int32), nbr_capacity: int,
                                nbr_owner: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3),
                                v: wp.array(dtype=vec3), mass: wp.array(dtype=Real), rho: wp.array(dtype=Real),
@@ -645,35 +651,39 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 P = B.reflection(plane)
                 q = B.mirror_point(plane, xi)
                 a_img = vec3()
-                for j in wp.hash_grid_query(grid, q, radius):
-                    hij = Real(0.5) * (hi + h[j])
-                    rij = P @ (q - x[j])  # x_i - image(x_j)
-                    r = wp.length(rij)
-                    if r < Real(SUPPORT) * hij and r > Real(0.0):
-                        tj, rj = stress_tensors(j, packed, stress_term, art_stress, use_art_stress)
-                        if wp.static(ART):
-                            if use_art_stress != 0:
-                                rj = P @ rj @ P
-                        # the image's sigma/rho^2 B is P (sigma_j/rho_j^2 B_j) P, since P P = I
-                        lbar = zero
-                        if wp.static(HG):
-                            if hourglass > Real(0.0):  # the image's gradient is P L_j P
-                                lbar = Real(0.5) * (li + P @ hg_grad_v[j] @ P)
-                        inv_h = Real(1.0) / hij
-                        inv_ws = Real(0.0)
-                        if wp.static(ART):
-                            if use_art_stress != 0:
-                                inv_ws = pair_weight(Real(0.5) * (spi + spacing[j]), inv_h, p)
-                        vij = vi - P @ v[j]
-                        force, de_j, mu, wr = pair_terms(rij, hij, inv_h, vij, ti, P @ tj @ P, ri,
-                                                         rj, use_art_stress, inv_ws, Real(0.5) * (ofi + art_offset[j]),
-                                                         art_n, corrected, ci, sound_speed[j], rhoi, rho[j], hourglass,
-                                                         lbar, xsph, p)
-                        a_img += mass[j] * force
-                        de += mass[j] * de_j
-                        mu_max = wp.max(mu_max, mu)
-                        if wp.static(XS):
-                            xs_img -= (mass[j] * wr) * vij
+                qc, qlo, qhi = CL.query_box(grid, q, radius)
+                while CL.box_more(qc, qlo, qhi):
+                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+                    while qk < qe:
+                        j, qk = CL.take(grid, qk)
+                        hij = Real(0.5) * (hi + h[j])
+                        rij = P @ (q - x[j])  # x_i - image(x_j)
+                        r = wp.length(rij)
+                        if r < Real(SUPPORT) * hij and r > Real(0.0):
+                            tj, rj = stress_tensors(j, packed, stress_term, art_stress, use_art_stress)
+                            if wp.static(ART):
+                                if use_art_stress != 0:
+                                    rj = P @ rj @ P
+                            # the image's sigma/rho^2 B is P (sigma_j/rho_j^2 B_j) P, since P P = I
+                            lbar = zero
+                            if wp.static(HG):
+                                if hourglass > Real(0.0):  # the image's gradient is P L_j P
+                                    lbar = Real(0.5) * (li + P @ hg_grad_v[j] @ P)
+                            inv_h = Real(1.0) / hij
+                            inv_ws = Real(0.0)
+                            if wp.static(ART):
+                                if use_art_stress != 0:
+                                    inv_ws = pair_weight(Real(0.5) * (spi + spacing[j]), inv_h, p)
+                            vij = vi - P @ v[j]
+                            force, de_j, mu, wr = pair_terms(rij, hij, inv_h, vij, ti, P @ tj @ P, ri, rj,
+                                                             use_art_stress, inv_ws,
+                                                             Real(0.5) * (ofi + art_offset[j]), art_n, corrected, ci,
+                                                             sound_speed[j], rhoi, rho[j], hourglass, lbar, xsph, p)
+                            a_img += mass[j] * force
+                            de += mass[j] * de_j
+                            mu_max = wp.max(mu_max, mu)
+                            if wp.static(XS):
+                                xs_img -= (mass[j] * wr) * vij
                 a += a_img
                 a_friction += B.wall_friction(vi, a_img, plane, Real(dt[0]))
         a += a_friction

@@ -1,6 +1,6 @@
 """A stored neighbour list, built once per rate evaluation and shared by the pair loops.
 
-``build_neighbor_list`` scans the hash grid once (3^d cells, about 6 candidates per true
+``build_neighbor_list`` scans the cells (kernels/cells.py) once (3^d cells, about 6 candidates per true
 neighbour in 3D) and stores, for the particle visited by thread ``tid``, the indices j of its
 neighbours (j != i, 0 < r_ij < 2 h_ij, h_ij = (h_i + h_j)/2) in ``nbr[c, tid]``, c = 0, 1, ...
 (with ``lanes`` threads per row, kernels/lanes.py: in ``nbr[c // lanes, lanes tid + c % lanes]``,
@@ -11,7 +11,7 @@ whenever any of its 32 threads has a candidate within range (the divergence that
 step on a GPU: benchmarks/RESULTS.md). Column-major storage ``nbr[c, tid]`` makes the reads of
 one iteration coalesced across a warp.
 
-Threads map to particles through ``hash_grid_point_id`` (cell order) at the build, recorded in
+Threads map to particles through the cells' ``point_id`` (cell order) at the build, recorded in
 ``owner``. ``count[tid]`` is the true number of neighbours, also when it exceeds
 the capacity; the loops then fall back to scanning the grid for that particle (correct, only
 slower) and the host grows the list at its next check (sphwarp/neighbors.py). ``count_max``
@@ -53,6 +53,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import cells
 from . import lanes as lanes_kernels
 from . import sph_kernel
 from .types import module_name, real_types
@@ -86,6 +87,8 @@ def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, vec3 = T.Real, T.vec3
     M = module_name("neighbor_list", precision)
+    CL = cells.build(precision)
+    Cells = CL.Cells
     SUPPORT = sph_kernel.SUPPORT
 
     @wp.func(module=M)
@@ -100,14 +103,14 @@ def build(precision: str) -> SimpleNamespace:
         return c
 
     @wp.func(module=M)
-    def list_particle(grid: wp.uint64, owner: wp.array(dtype=wp.int32), capacity: int, tid: int) -> int:
+    def list_particle(grid: Cells, owner: wp.array(dtype=wp.int32), capacity: int, tid: int) -> int:
         """The particle of thread ``tid`` in a pair loop: the list row's owner, or the grid's point."""
         if capacity <= 0:
-            return wp.hash_grid_point_id(grid, tid)
+            return CL.point_id(grid, tid)
         return owner[tid]
 
     @wp.kernel(module=M)
-    def build_neighbor_list(grid: wp.uint64, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
+    def build_neighbor_list(grid: Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
                             h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32), lanes: int,
                             support_first: int,
                             # outputs
@@ -117,7 +120,7 @@ def build(precision: str) -> SimpleNamespace:
                             h_max_ref: wp.array(dtype=Real), build_count: wp.array(dtype=wp.int32)):
         """If ``rebuild[0]``: entry c of row tid (``nbr[c // lanes, lanes tid + c % lanes]``) = c-th
         neighbour (r < 2 h_ij + skin; with ``support_first``, those with r < 2 h_ij first) of particle
-        owner[tid] = hash_grid_point_id(grid, tid); count[tid] = how many; x_ref, h_ref, h_max_ref
+        owner[tid] = point_id(grid, tid); count[tid] = how many; x_ref, h_ref, h_max_ref
         = x, h, h_max (what the list was built from: the same inputs rebuild the same list)."""
         if rebuild[0] == 0:
             return
@@ -125,7 +128,7 @@ def build(precision: str) -> SimpleNamespace:
         if tid == 0:
             build_count[0] = build_count[0] + 1
             h_max_ref[0] = h_max[0]
-        i = wp.hash_grid_point_id(grid, tid)
+        i = CL.point_id(grid, tid)
         xi = x[i]
         hi = h[i]
         capacity = nbr.shape[0] * lanes
@@ -136,21 +139,25 @@ def build(precision: str) -> SimpleNamespace:
         # cannot drop a pair) skips their h load and square root.
         reach2 = (radius * Real(1.001)) * (radius * Real(1.001))
         c_skin = int(0)  # of them, pairs only within the skin (r >= 2 h_ij), stored from the row's end
-        for j in wp.hash_grid_query(grid, xi, radius):
-            d = xi - x[j]
-            if wp.dot(d, d) < reach2 and j != i:
-                hij = Real(0.5) * (hi + h[j])  # the same expressions as the pair loops' tests
-                r = wp.length(d)
-                if r < Real(SUPPORT) * hij + skin and r > Real(0.0):
-                    skin_only = support_first != 0 and r >= Real(SUPPORT) * hij
-                    if c < capacity:  # (a row that overflows is not read: its entries do not matter)
-                        e = c - c_skin
+        qc, qlo, qhi = CL.query_box(grid, xi, radius)
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                d = xi - x[j]
+                if wp.dot(d, d) < reach2 and j != i:
+                    hij = Real(0.5) * (hi + h[j])  # the same expressions as the pair loops' tests
+                    r = wp.length(d)
+                    if r < Real(SUPPORT) * hij + skin and r > Real(0.0):
+                        skin_only = support_first != 0 and r >= Real(SUPPORT) * hij
+                        if c < capacity:  # (a row that overflows is not read: its entries do not matter)
+                            e = c - c_skin
+                            if skin_only:
+                                e = capacity - 1 - c_skin
+                            nbr[e // lanes, lanes * tid + e % lanes] = j
                         if skin_only:
-                            e = capacity - 1 - c_skin
-                        nbr[e // lanes, lanes * tid + e % lanes] = j
-                    if skin_only:
-                        c_skin += 1
-                    c += 1
+                            c_skin += 1
+                        c += 1
         if c <= capacity:  # the skin's pairs, from the row's end to right after the support's
             first = c - c_skin
             for m in range(c_skin):
@@ -244,7 +251,7 @@ def build(precision: str) -> SimpleNamespace:
         per particle (no particle has 2 |d_i| + growth > skin) or through the displacements' box
         (|d_max - d_min| + the largest growth <= skin, since |d_i - d_j| is at most the box's
         diagonal: a body in uniform motion keeps its list); need[0] = 1 if this evaluation reads
-        the hash grid (the list is rebuilt, or a row overflowed it since the last forced build:
+        the cells (the list is rebuilt, or a row overflowed it since the last forced build:
         ``count_max`` > capacity, the loops scan the grid for that row). Resets ``motion``."""
         lo = vec3(motion[0], motion[1], motion[2])
         hi = vec3(motion[3], motion[4], motion[5])

@@ -3,7 +3,7 @@
 A run starts in lattice order, where neighbours in space are neighbours in memory. Particles
 that mix (penetration, fragments, flow) scatter that order, and the pair loops' gathers of
 neighbour data then miss the caches. Every ``sph.reorder_interval`` steps the host permutes
-every per-particle array into the hash grid's cell order (``hash_grid_point_id``), so that the
+every per-particle array into cell order (kernels/cells.py ``point_id``), so that the
 particles of one cell, and of neighbouring cells along the grid's fastest axis, are contiguous.
 
 ``perm[k]`` is the old index of the particle that goes to slot k: new[k] = old[perm[k]]. The
@@ -16,6 +16,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import cells
 from .types import module_name, real_types
 
 
@@ -24,12 +25,14 @@ def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
     Real, vec3, mat33 = T.Real, T.vec3, T.mat33
     M = module_name("reorder", precision)
+    CL = cells.build(precision)
+    Cells = CL.Cells
 
     @wp.kernel(module=M)
-    def cell_permutation(grid: wp.uint64, perm: wp.array(dtype=wp.int32)):
+    def cell_permutation(grid: Cells, perm: wp.array(dtype=wp.int32)):
         """perm[k] = the k-th particle in cell order."""
         k = wp.tid()
-        perm[k] = wp.hash_grid_point_id(grid, k)
+        perm[k] = CL.point_id(grid, k)
 
     @wp.kernel(module=M)
     def gather_real(src: wp.array(dtype=Real), perm: wp.array(dtype=wp.int32), dst: wp.array(dtype=Real)):

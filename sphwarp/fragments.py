@@ -170,12 +170,12 @@ def fragments_from_labels(roots: np.ndarray, mass: np.ndarray, position: np.ndar
 
 
 class FragmentFinder:
-    """Device buffers and a hash grid for labelling the components of N particles; reusable
+    """Device buffers and a cell list for labelling the components of N particles; reusable
     from one output time to the next (no allocation after the first call).
 
     Args:
         n: number of particles; dimension: 1, 2 or 3; precision: "float32" or "float64";
-        device: the Warp device of the particle arrays; grid_cells: hash-grid cells per axis
+        device: the Warp device of the particle arrays; grid_cells: cell-list buckets per axis
         (see :class:`~sphwarp.neighbors.NeighborGrid`).
     """
 
@@ -217,7 +217,7 @@ class FragmentFinder:
         for _ in range(n + 1):
             self.iterations += 1
             self.changed.zero_()
-            wp.launch(K.hook, dim=n, inputs=[self.grid.id, position, smoothing_length, float(link_factor),
+            wp.launch(K.hook, dim=n, inputs=[self.grid.cells, position, smoothing_length, float(link_factor),
                                              radius], outputs=[self.label, self.changed], device=dev)
             wp.launch(K.compress, dim=n, inputs=[self.label], device=dev)
             if int(self.changed.numpy()[0]) == 0:

@@ -1,9 +1,10 @@
-"""Neighbour search: a ``wp.HashGrid`` and, built from it once per rate evaluation, a stored
-neighbour list (kernels/neighbor_list.py) that the pair loops share.
+"""Neighbour search: a cell list (kernels/cells.py: a counting sort by cell, built only when
+a device flag asks for it) and, built from it once per rate evaluation, a stored neighbour list
+(kernels/neighbor_list.py) that the pair loops share.
 
-The grid's cell size equals the search radius 2 h_max, so a query scans 3^d cells. The
-hash grid's dimensions are chosen per problem dimension: a 1D rod gets all its cells along x
-instead of 128 cells hashed over and over.
+The cell size equals the search radius 2 h_max, so a query scans 3^d cells. The cells are
+hashed into a box whose dimensions are chosen per problem dimension: a 1D rod gets all its
+buckets along x instead of 128 cells hashed over and over.
 
 The list has a fixed capacity per particle (``nbr`` is a (capacity, N) int32 array, 4 bytes
 per entry; with ``lanes`` threads per row, kernels/lanes.py, a (capacity / lanes, lanes N) array
@@ -24,6 +25,7 @@ import numpy as np
 import warp as wp
 
 from sphwarp.kernels import neighbor_list as neighbor_list_kernels
+from sphwarp.kernels.cells import CellList
 
 #: Spare room of a new or grown list over the largest count seen (compression during a run).
 HEADROOM = 1.3
@@ -38,7 +40,7 @@ def lattice_neighbours(dimension: int, h_over_dx: float) -> float:
 
 
 class NeighborGrid:
-    """A hash grid for particle positions (a ``wp.array`` of 3-vectors) and its neighbour list.
+    """A cell list for particle positions (a ``wp.array`` of 3-vectors) and its neighbour list.
 
     Args:
         dimension: 1, 2 or 3.
@@ -68,15 +70,11 @@ class NeighborGrid:
             dims = (side, side, 1)
         else:
             dims = (grid_cells,) * 3
-        dtype = wp.float32 if precision == "float32" else wp.float64
         self.device = device
         self._cuda = wp.get_device(device).is_cuda  # the skin check's kernel (mark_stale)
         self.support_first = self._cuda if support_first is None else bool(support_first)
         self.n = n
-        self._hash_grid_args = (dims, dtype)
-        self.grid = wp.HashGrid(*dims, device=device, dtype=dtype)
-        self.grid.reserve(n)
-        self.cell_size = float(cell_size)
+        self.cell_list = CellList(dims, cell_size, n, precision, device)
         self.kernels = neighbor_list_kernels.build(precision)
         self.count = wp.zeros(n, dtype=wp.int32, device=device)
         self.count_max = wp.zeros(1, dtype=wp.int32, device=device)
@@ -109,25 +107,28 @@ class NeighborGrid:
         return blocked.transpose(0, 2, 1).reshape(self.capacity, n)
 
     @property
-    def id(self):
-        return self.grid.id
+    def cell_size(self) -> float:
+        """The cells' width in m (settable: applies from the next :meth:`build`)."""
+        return self.cell_list.cell_size
+
+    @cell_size.setter
+    def cell_size(self, width: float) -> None:
+        self.cell_list.cell_size = width
+
+    @property
+    def cells(self):
+        """The cell list's struct, the ``grid`` argument of every kernel that queries cells."""
+        return self.cell_list.cells
 
     @property
     def nbytes(self) -> int:
         """Device bytes of the neighbour list (entries and counts)."""
         return 4 * (self.capacity * self.n + self.n + 1)
 
-    def renew_hash_grid(self) -> None:
-        """A new ``wp.HashGrid`` (same cells) in place of one whose build was captured into a CUDA
-        graph that failed to instantiate (sphwarp/simulation.py ``conditional_grid_build_works``);
-        the next ``build`` fills it. The list and its counts are kept."""
-        dims, dtype = self._hash_grid_args
-        self.grid = wp.HashGrid(*dims, device=self.device, dtype=dtype)
-        self.grid.reserve(self.n)
-
-    def build(self, positions: wp.array) -> None:
-        """The hash grid only."""
-        self.grid.build(positions, self.cell_size)
+    def build(self, positions: wp.array, need: wp.array | None = None) -> None:
+        """The cell list only (kernels/cells.py); with ``need``, only if ``need[0]`` (a device
+        flag: no host synchronisation)."""
+        self.cell_list.build(positions, need)
 
     @property
     def verlet(self) -> bool:
@@ -137,7 +138,7 @@ class NeighborGrid:
     def mark_stale(self, positions: wp.array, h: wp.array) -> None:
         """A Verlet list only: set the rebuild flag if the particles' motion since the build has
         used up the skin (kernels/neighbor_list.py), and :attr:`need_grid` (1 if this evaluation's
-        loops read the hash grid: the list is rebuilt, or a row overflows it; for ``wp.capture_if``)."""
+        loops read the cells: the list is rebuilt, or a row overflows it; the cell list's build flag)."""
         if self.verlet:
             K, skin = self.kernels, self._real(self.skin)
             if self._cuda:  # warp shuffles, a 32nd of the atomics' traffic
@@ -169,7 +170,7 @@ class NeighborGrid:
     def _launch_build(self, positions: wp.array, h: wp.array, h_max: wp.array) -> None:
         """The list build (kernels/neighbor_list.py), which runs if ``rebuild`` is set."""
         wp.launch(self.kernels.build_neighbor_list, dim=self.n,
-                  inputs=[self.grid.id, positions, h, h_max, self._real(self.skin), self.rebuild, self.lanes,
+                  inputs=[self.cells, positions, h, h_max, self._real(self.skin), self.rebuild, self.lanes,
                           int(self.support_first)],
                   outputs=[self.nbr, self.count, self.count_max, self.owner, self.x_ref, self.h_ref,
                            self.h_max_ref, self.build_count],
@@ -191,7 +192,7 @@ class NeighborGrid:
     def restore_list(self, capacity: int) -> bool:
         """Rebuild the list from :meth:`reference_arrays` (already restored) with ``capacity``
         rows: the grid and the list of the reference positions, then the restored flags. The
-        hash grid is left built from the reference positions. True if the list's arrays were
+        cell list is left built from the reference positions. True if the list's arrays were
         replaced (captured CUDA graphs are then stale)."""
         if self.skin <= 0.0 or capacity <= 0:
             return False

@@ -154,8 +154,8 @@ class SPHConfig(_Model):
     adaptive_h: bool = F(False, "-", "update h = h_factor (m/rho)^(1/d) each step")
     alpha: float = F(1.0, "-", "Monaghan artificial viscosity, linear term", ge=0)
     beta: float = F(2.0, "-", "Monaghan artificial viscosity, quadratic term", ge=0)
-    grid_cells: int = F(128, "cells", "hash grid resolution per axis", ge=8)
-    cell_fraction: float = F(1.0, "-", "hash grid cell size as a fraction of the search radius 2 h_max (1 + skin): "
+    grid_cells: int = F(128, "cells", "cell-list buckets per axis (cells are hashed into a box of this many per axis)", ge=8)
+    cell_fraction: float = F(1.0, "-", "cell size as a fraction of the search radius 2 h_max (1 + skin): "
                              "smaller cells order the particles in memory, and the neighbour lists' entries, more "
                              "finely (fewer cache lines per gather on a GPU: benchmarks/gather_model.py) for more "
                              "cells per grid query", ge=0.25, le=1)

@@ -58,43 +58,6 @@ def _instantiate(graph) -> None:
     graph.graph_exec = exec_
 
 
-_CONDITIONAL_GRID_BUILD: dict[str, bool] = {}
-
-
-def conditional_grid_build_works(device) -> bool:
-    """Whether a CUDA graph with a hash-grid build inside a conditional node (``wp.capture_if``,
-    the stepper's grid skip) instantiates and runs on ``device``; tried once per device on a
-    throwaway grid of 64 points, before any simulation's graph is captured.
-
-    Why a probe and not only a fallback after the real capture: on an H100 with driver 580 and
-    Warp 1.19 the graph fails to instantiate ("invalid argument"), and a capture made right after
-    that failure recorded grid builds whose radix sort failed ("Failed to acquire radix sort
-    buffer"): the recaptured run went on with a wrong neighbour grid (40 steps of the colliding
-    blocks gained 35 % energy, benchmarks/RESULTS.md). Steps launched without a graph after the
-    failure, and captures after those, are right (measured there), so the probe fails first,
-    before the simulation's own set-up and captures."""
-    d = wp.get_device(device)
-    key = str(d)
-    if key not in _CONDITIONAL_GRID_BUILD:
-        ok = bool(d.is_cuda and wp.is_conditional_graph_supported())
-        if ok:
-            points = wp.array(np.random.default_rng(0).random((64, 3)), dtype=wp.vec3, device=d)
-            flag = wp.ones(1, dtype=wp.int32, device=d)
-            grid = wp.HashGrid(4, 4, 4, device=d)
-            grid.build(points, 0.25)  # built once outside the graph, as a simulation's first evaluation does
-            try:
-                with wp.ScopedCapture(device=d) as capture:
-                    wp.capture_if(flag, on_true=grid.build, points=points, radius=0.25)
-                _instantiate(capture.graph)
-                wp.capture_launch(capture.graph)
-                wp.synchronize_device(d)
-            except Exception:  # noqa: BLE001  (any failure: build the grid at every evaluation)
-                ok = False
-            wp.synchronize_device(d)
-        _CONDITIONAL_GRID_BUILD[key] = ok
-    return _CONDITIONAL_GRID_BUILD[key]
-
-
 class SimulationError(RuntimeError):
     """A run that cannot go on (unstable, NaN); the message says why and where.
 
@@ -186,11 +149,6 @@ class Simulation:
             neighbor_skin=sph.neighbor_skin, cell_fraction=sph.cell_fraction,
             dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
-        if self.stepper.skip_grid and self.device.is_cuda and not conditional_grid_build_works(self.device):
-            warnings.warn(f"{self.device.alias}: a CUDA graph with the hash-grid build in a conditional node does not "
-                          "instantiate here; the grid is built at every evaluation (SPHWARP_SKIP_GRID ignored)",
-                          RuntimeWarning, stacklevel=2)
-            self.stepper.skip_grid = False
         self.clock = Clock(self.precision, self.device)
         self._states = (self.state, State(self.n_particles, self.precision, self.device))
         self.clock.set(t_stop=sim.t_end)
@@ -370,10 +328,7 @@ class Simulation:
         mode restored after."""
         if self.device.is_cuda and self.use_cuda_graphs:
             while n >= 2:
-                graph = self._step_pair_graph()
-                if graph is None:  # the capture failed: this call's steps run without a graph
-                    break
-                wp.capture_launch(graph)
+                wp.capture_launch(self._step_pair_graph())
                 n -= 2
         with self._cpu_mode():
             for _ in range(n):
@@ -419,29 +374,12 @@ class Simulation:
 
     def _step_pair_graph(self):
         """The CUDA graph of two steps a -> b -> a for the current buffer order (captured lazily;
-        every array a step touches is allocated up front, so the graph stays valid); None where a
-        capture with the grid skip failed (the caller steps without a graph this time)."""
+        every array a step touches is allocated up front, so the graph stays valid)."""
         a, b = self._states
         key = (id(a), id(b))
         graphs = self.__dict__.setdefault("_graphs", {})
         if key not in graphs:
-            try:
-                graphs[key] = self._capture_step_pair(a, b)
-            except RuntimeError as err:
-                if not self.stepper.skip_grid:
-                    raise
-                # a driver without conditional graph nodes for the grid build (which the probe at
-                # construction, conditional_grid_build_works, did not catch): build it always. Not
-                # recaptured at once: a capture right after the failed one records hash-grid builds
-                # whose sort fails ("Failed to acquire radix sort buffer", H100, Warp 1.19), so this
-                # call's steps run without a graph (as the steps after the probe's failure do, which
-                # are right) and the next call captures; the hash grid is renewed as well.
-                warnings.warn(f"CUDA graph with a conditional grid build failed ({err}); the hash grid is "
-                              "built at every evaluation instead", RuntimeWarning, stacklevel=2)
-                wp.synchronize_device(self.device)
-                self.stepper.skip_grid = False
-                self.stepper.grid.renew_hash_grid()
-                return None
+            graphs[key] = self._capture_step_pair(a, b)
         return graphs[key]
 
     def _capture_step_pair(self, a, b):
@@ -481,7 +419,7 @@ class Simulation:
                 on_chunk(self.clock.read())
 
     def reorder(self) -> None:
-        """Permute the particles into the hash grid's cell order now (runs do it at their start
+        """Permute the particles into the cells' order now (runs do it at their start
         and every ``sph.reorder_interval`` steps; outputs keep the scenario's particle order)."""
         self._reorder(self.step_count)
 

@@ -60,7 +60,7 @@ class StepperConfig:
     damage: bool = False  # Grady-Kipp damage (some particle has flaws)
     neighbor_list: bool = True  # store the neighbours once per evaluation (kernels/neighbor_list.py)
     neighbor_skin: float = 0.0  # Verlet skin of the list, as a fraction of 2 h_max (0: rebuilt every step)
-    cell_fraction: float = 1.0  # the hash grid's cell size over the search radius 2 h_max + skin
+    cell_fraction: float = 1.0  # the cell list's cell size over the search radius 2 h_max + skin
     reorder_interval: int = 0  # steps between reorderings of the particles by cell (0: never)
 
 
@@ -211,16 +211,13 @@ class Stepper:
         for buf in (self.packed, self.packed_gradient):  # the 128-bit loads need 16-byte alignment
             if cuda and buf.ptr is not None and buf.ptr % 16 != 0:
                 raise RuntimeError(f"packed neighbour data at {buf.ptr:#x} is not 16-byte aligned (kernels/gather.py)")
-        # With a Verlet list, no summation density and no boundary planes, the loops read the hash
-        # grid only on the evaluations that rebuild the list or have an overflowing row, so the
-        # grid is built only then (wp.capture_if). On the CPU that is the default (SPHWARP_SKIP_GRID=0
-        # builds it at every evaluation). On CUDA it is a conditional node of the step's graph, and on
-        # the H100 with Warp 1.19 and driver 580 (CUDA 13.0) the graph with the grid build in such a node
-        # fails to instantiate ("invalid argument"), so there it is opt-in (SPHWARP_SKIP_GRID=1;
-        # Simulation falls back to building always if the graph fails); a grid build costs 0.13 ms at 1e6.
-        wanted = os.environ.get("SPHWARP_SKIP_GRID", "0" if cuda else "1") != "0"
-        self.skip_grid = (config.density != "summation" and not has_planes and wanted
-                          and (not cuda or wp.is_conditional_graph_supported()))
+        # With a Verlet list, no summation density and no boundary planes, the loops read the cells
+        # only on the evaluations that rebuild the list or have an overflowing row, so the cell
+        # list is built only then: its kernels return at once where the device flag says so
+        # (kernels/cells.py), inside a plain CUDA graph. SPHWARP_SKIP_GRID=0 builds it at every
+        # evaluation (the wp.HashGrid build it replaced cost 0.13 ms a step at 1e6 on the H100).
+        self.skip_grid = (config.density != "summation" and not has_planes
+                          and os.environ.get("SPHWARP_SKIP_GRID", "1") != "0")
         # begin_step writes the velocity-gradient loop's packed data (x_{n+1}, h, v_half, m/rho_n)
         # where nothing between the two changes them: no summation density, no adaptive h
         # (a kernel less a step: 0.03 ms at 1e6 on the H100 at c4e1079, kernel_times.py)
@@ -246,11 +243,11 @@ class Stepper:
 
     def build_neighbours(self, x: wp.array, h: wp.array) -> None:
         """The neighbour search with a live Verlet list where only the list's rebuilds and
-        overflowing rows read the hash grid (``skip_grid``): the skin check, the grid only when
-        this evaluation needs it (a conditional node in a CUDA graph), then the list (built only
-        if stale)."""
+        overflowing rows read the cells (``skip_grid``): the skin check, the cell list only when
+        this evaluation needs it (its kernels return at once on the device flag ``need_grid``:
+        kernels/cells.py), then the list (built only if stale). No host synchronisation."""
         self.grid.mark_stale(x, h)
-        wp.capture_if(self.grid.need_grid, on_true=self.grid.build, positions=x)
+        self.grid.build(x, need=self.grid.need_grid)
         self.grid.build_list(x, h, self.h_max, checked=True)
 
     def refresh_neighbor_list(self) -> None:
@@ -266,7 +263,7 @@ class Stepper:
     def eval_summation_density(self, x, h, out_rho) -> None:
         m = self.model
         wp.launch(self.k_density.summation_density, dim=self.n,
-                  inputs=[self.grid.id, x, m.mass, h, self.h_max, m.planes, self.params], outputs=[out_rho],
+                  inputs=[self.grid.cells, x, m.mass, h, self.h_max, m.planes, self.params], outputs=[out_rho],
                   device=self.device)
 
     def eval_smoothing_length(self, rho, out_h) -> None:
@@ -282,7 +279,7 @@ class Stepper:
     def gradient_inputs(self, x, v, rho, h, out: State) -> list:
         """The velocity-gradient kernels' arguments (one signature, kernels/density.py)."""
         g = self.grid
-        return [g.id, g.nbr, g.count, g.capacity, g.owner, x, v, self.model.mass, rho, h, self.h_max,
+        return [g.cells, g.nbr, g.count, g.capacity, g.owner, x, v, self.model.mass, rho, h, self.h_max,
                 self.model.planes, int(self.config.gradient_correction), self.params,
                 out.velocity_gradient, out.density_rate, self.correction, self.packed_gradient]
 
@@ -319,7 +316,7 @@ class Stepper:
         m = self.model
         g = self.grid
         cfg = self.config
-        return [g.id, g.nbr, g.count, g.capacity, g.owner, x, v, m.mass, rho, h, self.h_max, sound_speed,
+        return [g.cells, g.nbr, g.count, g.capacity, g.owner, x, v, m.mass, rho, h, self.h_max, sound_speed,
                 self.stress_term, m.material_id, m.materials, m.planes, self.art_stress, m.spacing, m.art_offset,
                 self.T.Real(cfg.artificial_stress_exponent), int(cfg.artificial_stress > 0.0),
                 int(cfg.gradient_correction), self.T.Real(cfg.hourglass), out.velocity_gradient,
@@ -345,7 +342,7 @@ class Stepper:
         R, m, n, dev = self.k_reorder, self.model, self.n, self.device
         perm = self._buffer("perm", wp.int32)
         self.grid.build(states[0].position)
-        wp.launch(R.cell_permutation, dim=n, inputs=[self.grid.id], outputs=[perm], device=dev)
+        wp.launch(R.cell_permutation, dim=n, inputs=[self.grid.cells], outputs=[perm], device=dev)
         arrays = [a for st in states for a in st.arrays().values()]
         arrays += [m.mass, m.material_id, m.body_id, m.spacing, m.art_offset, m.constraint_mask, m.constraint_velocity, m.order]
         for arr in arrays:

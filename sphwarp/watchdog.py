@@ -86,7 +86,7 @@ class Watchdog:
 
     # -- device passes -----------------------------------------------------------------------
     def max_neighbours(self) -> int | None:
-        """The largest neighbour count, through the stepper's hash grid (built here for the
+        """The largest neighbour count, through the stepper's cell list (built here for the
         current positions: with a live Verlet list the step may not have built it); None when the
         stepper has no grid."""
         st, s = self.sim.stepper, self.sim.state
@@ -96,7 +96,7 @@ class Watchdog:
         st.build_neighbor_grid(s.position)
         self.neighbours_max.zero_()
         wp.launch(self.K.neighbour_count, dim=self.sim.n_particles,
-                  inputs=[grid.id, s.position, s.smoothing_length, st.h_max],
+                  inputs=[grid.cells, s.position, s.smoothing_length, st.h_max],
                   outputs=[self.neighbours, self.neighbours_max], device=self.sim.device)
         return int(self.neighbours_max.numpy()[0])
 
@@ -281,7 +281,7 @@ def body_overlaps(sim) -> list[str]:
     body_dx = wp.array(np.array([b.dx for b in sim.scenario.bodies], dtype=T.np_dtype), dtype=T.Real, device=dev)
     partner = wp.zeros(n, dtype=wp.int32, device=dev)
     count = wp.zeros(1, dtype=wp.int32, device=dev)
-    wp.launch(K.body_overlap, dim=n, inputs=[st.grid.id, sim.state.position, sim.model.body_id, body_dx, st.h_max],
+    wp.launch(K.body_overlap, dim=n, inputs=[st.grid.cells, sim.state.position, sim.model.body_id, body_dx, st.h_max],
               outputs=[partner, count], device=dev)
     if int(count.numpy()[0]) == 0:
         return []

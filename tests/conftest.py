@@ -54,7 +54,7 @@ def rng() -> np.random.Generator:
 # -- launching kernels by argument name ----------------------------------------------------------
 def _neutral(name: str, arg_type, n: int, device):
     """A value that switches an optional kernel feature off (no boundary planes, no artificial
-    stress, no kernel-gradient correction, no prescribed velocity, no stored neighbour list),
+    stress, no kernel-gradient correction, no prescribed velocity, no stored neighbour list, no cells),
     or None if ``name`` is not
     such a feature. Lets the tests name only the arguments of the physics they check."""
     if name == "planes":
@@ -73,7 +73,9 @@ def _neutral(name: str, arg_type, n: int, device):
         return wp.ones(n, dtype=arg_type.dtype, device=device)
     if name == "dt":
         return wp.zeros(1, dtype=wp.float64, device=device)
-    if name == "nbr":  # no stored neighbour list: the loops scan the hash grid
+    if name == "grid":  # an empty cell list (kernels/cells.py), for kernels that do not query it
+        return arg_type()
+    if name == "nbr":  # no stored neighbour list: the loops scan the cells
         return wp.zeros((0, n), dtype=wp.int32, device=device)
     if name in ("nbr_count", "nbr_owner"):
         return wp.zeros(n, dtype=wp.int32, device=device)

@@ -176,7 +176,7 @@ class System:
         skin = 0.5 * self.h_max if neighbors == "skin" else 0.0
         g = NeighborGrid(self.d, 2.0 * self.h_max + skin, 8, self.n, self.precision, self.device,
                          list_capacity=0 if neighbors == "grid" else self.n, skin=skin, lanes=lanes)
-        args = {"grid": g.id}
+        args = {"grid": g.cells}
         if neighbors == "skin":
             shift = np.zeros((self.n, 3))
             shift[:, :self.d] = self._rng.uniform(-1.0, 1.0, (self.n, self.d)) * 0.2 * skin / np.sqrt(self.d)
@@ -263,7 +263,7 @@ def test_summation_density(rng, dimension, precision, device, kernel, launch):
     D = density_kernels.build(precision)
     g, x, _ = s.grid()
     rho = s.out("scalar")
-    launch(D.summation_density, s.n, device, grid=g.id, x=x, mass=s.arr("mass"), h=s.arr("h"),
+    launch(D.summation_density, s.n, device, grid=g.cells, x=x, mass=s.arr("mass"), h=s.arr("h"),
            h_max=s.h_max_array(), p=sph_params(precision, dimension, kernel), rho=rho)
     # rho_i = sum_j m_j W(r_ij, h_ij), self term included.
     ref = s.pairs(kernel)["w"] @ s.mass

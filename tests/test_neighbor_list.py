@@ -79,16 +79,9 @@ def test_list_matches_all_pairs(rng, dimension, precision, device):
 
 
 def particle_order(g: NeighborGrid, n: int, device) -> np.ndarray:
-    """hash_grid_point_id(grid, tid) for every tid: the particle each list column belongs to."""
-    out = wp.zeros(n, dtype=wp.int32, device=device)
-    wp.launch(_point_ids, dim=n, inputs=[g.id], outputs=[out], device=device)
-    return out.numpy()
-
-
-@wp.kernel
-def _point_ids(grid: wp.uint64, out: wp.array(dtype=wp.int32)):
-    tid = wp.tid()
-    out[tid] = wp.hash_grid_point_id(grid, tid)
+    """The cells' point ids in order (kernels/cells.py ``point_id``): the particle each list
+    column belongs to."""
+    return g.cell_list.ids.numpy()
 
 
 def test_lattice_estimate():
@@ -341,28 +334,14 @@ def test_resume_rebuilds_the_list_the_run_had(tmp_path, xsph):
         np.testing.assert_array_equal(res.field(k), ref.field(k), err_msg=k)
 
 
-def _counting_grid_builds(sim) -> list:
-    """Count the hash-grid builds of ``sim``'s stepper from now on (a list of one counter)."""
-    g = sim.stepper.grid
-    calls = [0]
-    build = g.build
-
-    def counted(positions):
-        calls[0] += 1
-        build(positions)
-
-    g.build = counted
-    return calls
-
-
-def test_hash_grid_built_only_when_the_list_needs_it():
-    """With a live Verlet list (no planes, continuity density) the loops read the hash grid only
-    when the list is rebuilt or a row overflows it, so the stepper builds the grid only then
-    (``Stepper.build_neighbours``, wp.capture_if). The colliding blocks without their wall,
-    float32, skin 0.2, 30 steps: with the skip the grid is built exactly on the list's builds
-    (fewer than one per step), without it at every step, and the states agree bit for bit; with
-    a list too short for some rows (no growth between steps) the grid is built at every step and
-    the states again equal the run that builds it always."""
+def test_cells_built_only_when_the_list_needs_it():
+    """With a live Verlet list (no planes, continuity density) the loops read the cells only
+    when the list is rebuilt or a row overflows it, so the cell list is sorted only then
+    (``Stepper.build_neighbours``: its kernels return on the device flag, kernels/cells.py). The
+    colliding blocks without their wall, float32, skin 0.2, 30 steps: with the skip the cells are
+    sorted exactly on the list's builds (fewer than one per step), without it at every step, and
+    the states agree bit for bit; with a list too short for some rows (no growth between steps)
+    the cells are sorted at every step and the states again equal the run that sorts always."""
     import tomllib
 
     data = tomllib.loads(COLLIDE)
@@ -379,12 +358,12 @@ def test_hash_grid_built_only_when_the_list_needs_it():
                 counts = st.grid.counts()
                 st.grid._allocate(int(np.percentile(counts, 50)))
                 st.grid.force_rebuild()
-            calls = _counting_grid_builds(sim)
-            b0 = st.grid.list_builds()
+            c0, b0 = st.grid.cell_list.build_count(), st.grid.list_builds()
             for _ in range(3):
                 sim.step(10)
             key = (short, skip)
-            grid_builds[key], list_builds[key] = calls[0], st.grid.list_builds() - b0
+            grid_builds[key] = st.grid.cell_list.build_count() - c0
+            list_builds[key] = st.grid.list_builds() - b0
             runs[key] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
             if short:
                 assert st.grid.largest_count() > st.grid.capacity  # rows did overflow
@@ -398,44 +377,27 @@ def test_hash_grid_built_only_when_the_list_needs_it():
 
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
-@pytest.mark.parametrize("how", ["probe", "fallback"])
-def test_hash_grid_skip_inside_cuda_graphs(monkeypatch, how):
-    """The grid build under wp.capture_if, captured in the step-pair CUDA graph (a conditional
-    node; opt-in on CUDA, SPHWARP_SKIP_GRID=1): the colliding blocks without their wall, skin 0.2,
-    40 steps in graphs, give the same bits with the skip as building the grid at every
-    evaluation. Where the driver rejects such a graph (the H100 with driver 580 and Warp 1.19
-    does, at instantiation), "probe": the Simulation finds out before its first capture
-    (simulation.py ``conditional_grid_build_works``), says so and builds always; "fallback": the
-    skip forced on after construction, the real capture fails, the call's steps run without a graph
-    and the next call captures without the skip (a capture right after the failed one recorded
-    grid builds whose sort failed: before that fix this run gained 35 % energy in 40 steps). Same
-    bits either way."""
+def test_cells_skip_inside_cuda_graphs(monkeypatch):
+    """The cell list's build skipped by its device flag inside the step-pair CUDA graph (a plain
+    graph: the kernels return at once, kernels/cells.py): the colliding blocks without their
+    wall, skin 0.2, 40 steps in graphs, give the same bits with the skip as sorting the cells at
+    every evaluation (SPHWARP_SKIP_GRID=0), and the skip sorts them on the list's builds only."""
     import tomllib
-    import warnings
-
-    from sphwarp import simulation
 
     data = tomllib.loads(COLLIDE)
     data.pop("boundaries")
     data["sph"]["neighbor_skin"] = 0.2
-    works = simulation.conditional_grid_build_works("cuda:0")
-    runs = {}
+    runs, sorts = {}, {}
     for skip in (True, False):
-        monkeypatch.setenv("SPHWARP_SKIP_GRID", "1" if skip and how == "probe" else "0")
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            sim = Simulation.from_dict(data, device="cuda:0")
-            if how == "fallback":
-                sim.stepper.skip_grid = skip
-            sim.step(20)  # (a failed capture: these steps without a graph,
-            sim.step(20)  # these in the graph captured anew)
-        said = " ".join(str(w.message) for w in caught)
-        if skip and how == "probe":
-            assert ("does not instantiate here" in said) == (not works)
-        fell_back = "conditional grid build failed" in said
-        assert fell_back == (skip and how == "fallback" and not works)
-        assert sim.stepper.skip_grid == (skip and works)
+        monkeypatch.setenv("SPHWARP_SKIP_GRID", "1" if skip else "0")
+        sim = Simulation.from_dict(data, device="cuda:0")
+        assert sim.stepper.skip_grid == skip
+        c0, b0 = sim.stepper.grid.cell_list.build_count(), sim.stepper.grid.list_builds()
+        sim.step(20)
+        sim.step(20)
+        sorts[skip] = (sim.stepper.grid.cell_list.build_count() - c0, sim.stepper.grid.list_builds() - b0)
         runs[skip] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
+    assert sorts[False][0] == 40 and sorts[True][0] == sorts[True][1] < 40, sorts
     for k, ref in runs[False].items():
         np.testing.assert_array_equal(runs[True][k], ref, err_msg=k)
 

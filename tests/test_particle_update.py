@@ -138,7 +138,7 @@ def packed_separately(precision, device, a, o, flags):
 
     kernels = momentum_kernels.pair_kernels(precision)
     packed = wp.zeros(kernels.row * N, dtype=kernels.vec4, device=device)
-    launch_kernel(kernels.pack_neighbours, N, device, grid=0, h_max=a["h"], material_id=a["material_id"],
+    launch_kernel(kernels.pack_neighbours, N, device, h_max=a["h"], material_id=a["material_id"],
                   materials=a["materials"], accel=wp.zeros(N, dtype=real_types(precision).vec3, device=device),
                   de_dt=o["damage_rate"], dt_signal=o["dt_signal"], p=real_types(precision).SPHParams(), x=a["x"],
                   v=a["v"], mass=a["mass"], rho=a["density"], h=a["h"],

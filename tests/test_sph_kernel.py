@@ -168,7 +168,7 @@ def lattice_density(kernel: str, h_factor: float, dimension: int, precision: str
     rho = wp.zeros(N, dtype=T.Real, device=device)
     grid = NeighborGrid(dimension, SUPPORT * h, 16, N, precision, device)
     grid.build(xa)
-    launch(D.summation_density, N, device, grid=grid.id, x=xa, mass=mass, h=ha, h_max=h_max,
+    launch(D.summation_density, N, device, grid=grid.cells, x=xa, mass=mass, h=ha, h_max=h_max,
            p=params(precision, kernel, dimension), rho=rho)
     half = 0.5 * (n - 1) * dx
     interior = np.all(np.abs(x[:, :dimension]) <= half - SUPPORT * h + 1e-9 * dx, axis=1)

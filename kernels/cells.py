@@ -1,0 +1,353 @@
+"""A cell list of our own: particles sorted by cell with a counting sort, every kernel of whose
+build returns at once where a device flag says the build is not needed.
+
+Why not ``wp.HashGrid``: with a Verlet list (kernels/neighbor_list.py) the pair loops read the
+cells only on the evaluations that rebuild the list (or have an overflowing row), so the cells
+need building only then. ``wp.HashGrid.build`` is a radix sort launched from the host (0.13 ms
+a step at 1e6 particles on an H100, benchmarks/RESULTS.md); skipping it inside a CUDA graph took
+a conditional node, and a graph with the sort's memory allocation inside one does not instantiate
+(Warp 1.19, driver 580). Here every launch of the build reads ``need[0]`` and returns if it is 0,
+so the graph is a plain one and a skipped build costs seven launches that do nothing.
+
+The cells are those of ``wp.HashGrid`` (Warp's native/hashgrid.h), so that the two give the same
+neighbours in the same order: cell coordinates floor(x / w) per axis, wrapped into a box of
+``dims`` cells (a hashed grid: far-apart cells share a bucket, which only adds candidates); a
+query of radius r visits the cells from floor((p - r)/w) to floor((p + r)/w) per axis (at most
+``dims`` along an axis), z slowest, x fastest; within a cell the particles come in rising index
+order (what the hash grid's stable radix sort gives).
+
+The build (``CellList.build``, in order; d = dims[0] dims[1] dims[2] cells, n particles):
+1. ``clear_cells`` (n threads): the counts of the cells the particles were in at the last build
+   back to 0 (every other count is 0 already).
+2. ``count_cells`` (n threads): each particle's cell ``key`` and its ``slot`` among the particles
+   of that cell (an atomic add on the cell's ``count``).
+3. ``tile_sums`` (a tiled launch): the counts summed per tile of ``TILE`` cells.
+4. ``scan_sums`` (one block): the exclusive scan of the tile sums (tile after tile, with a carry).
+5. ``tile_starts``: for the tiles holding particles only, ``start`` = the exclusive scan of the
+   counts, the tile's own scan plus its offset; cell c's particles are
+   ``ids[start[c] : start[c] + count[c]]`` (an empty cell's ``start`` is not read, so the empty
+   tiles, most of a hashed box, are neither scanned nor written: on one CPU thread the scan of
+   128^3 cells cost more than the rest of the build).
+6. ``scatter_cells`` (n threads): particle i into ``unsorted[start[key] + slot]``.
+7. ``rank_cells`` (n threads): particle i into ``ids[start[key] + rank]``, rank = how many of its
+   cell's particles have a smaller index: rising index order whatever order the atomics of step
+   2 took (deterministic on a GPU, where they race).
+Memory: 16 bytes a particle (key, slot, unsorted, ids) and 8 a cell (count, start), padded to
+whole tiles; the hash grid held 16 and 8.
+"""
+
+import functools
+from types import SimpleNamespace
+
+import warp as wp
+
+from .types import module_name, real_types
+
+#: Cells per tile of the scans, and threads per tile (block).
+TILE = 1024
+TILE_THREADS = 256
+#: Blocks of a tiled launch at most (each walks the tiles with this stride), so that a skipped
+#: build costs a few waves of blocks that return, whatever the number of cells.
+MAX_BLOCKS = 512
+#: Cell coordinates are clamped to +-2^30 (beyond any real problem), so that the query's
+#: arithmetic never overflows; NaN maps to 0 (as in the hash grid).
+COORD_LIMIT = 1073741824.0
+
+
+def padded(count: int) -> int:
+    """``count`` rounded up to whole tiles."""
+    return -(-int(count) // TILE) * TILE
+
+
+@functools.cache
+def build(precision: str) -> SimpleNamespace:
+    T = real_types(precision)
+    Real, vec3 = T.Real, T.vec3
+    M = module_name("cells", precision)
+
+    @wp.struct
+    class Cells:
+        """The cell list a kernel queries: ``ids[start[c] : start[c] + count[c]]`` are the
+        particles of cell c in rising order; ``ids`` in full is every particle in cell order."""
+
+        ids: wp.array(dtype=wp.int32)
+        start: wp.array(dtype=wp.int32)
+        count: wp.array(dtype=wp.int32)
+        dims: wp.vec3i
+        inv_width: Real  # 1 / cell width (1/m), rounded as wp.HashGrid rounds it
+
+    @wp.func(module=M)
+    def cell_coord(v: Real) -> int:
+        """floor(v) as an integer, clamped to +-COORD_LIMIT; 0 for NaN."""
+        f = wp.floor(v)
+        if not (f == f):
+            return 0
+        return int(wp.clamp(f, Real(-COORD_LIMIT), Real(COORD_LIMIT)))
+
+    @wp.func(module=M)
+    def wrap(c: int, d: int) -> int:
+        """c modulo d in [0, d)."""
+        m = c % d
+        if m < 0:
+            m += d
+        return m
+
+    @wp.func(module=M)
+    def cell_at(cells: Cells, cx: int, cy: int, cz: int) -> int:
+        """The bucket of cell (cx, cy, cz)."""
+        nx = cells.dims[0]
+        ny = cells.dims[1]
+        return (wrap(cz, cells.dims[2]) * ny + wrap(cy, ny)) * nx + wrap(cx, nx)
+
+    @wp.func(module=M)
+    def cell_of(cells: Cells, p: vec3) -> int:
+        """The bucket of the cell holding point p."""
+        w = cells.inv_width
+        return cell_at(cells, cell_coord(p[0] * w), cell_coord(p[1] * w), cell_coord(p[2] * w))
+
+    @wp.func(module=M)
+    def query_box(cells: Cells, p: vec3, radius: Real):
+        """A query of ``radius`` around p: the first cell to visit, and the first and last cell
+        coordinates (inclusive) per axis, at most ``dims`` cells along an axis (no bucket visited
+        twice). The loop (Warp has no user-defined iterators) is::
+
+            c, lo, hi = query_box(cells, p, radius)
+            while box_more(c, lo, hi):
+                k, e, c = next_cell(cells, c, lo, hi)
+                while k < e:
+                    j, k = take(cells, k)
+                    ...
+
+        (while loops, the entry index advanced before the body: on one CPU thread Warp's dynamic
+        ``for range`` loops and a flat cell index split by divisions made a query 2.7 times slower
+        than wp.HashGrid's; this form is faster than it)."""
+        w = cells.inv_width
+        lo = wp.vec3i(cell_coord((p[0] - radius) * w), cell_coord((p[1] - radius) * w),
+                      cell_coord((p[2] - radius) * w))
+        hi = wp.vec3i(cell_coord((p[0] + radius) * w), cell_coord((p[1] + radius) * w),
+                      cell_coord((p[2] + radius) * w))
+        for k in range(3):
+            hi[k] = wp.min(hi[k], lo[k] + cells.dims[k] - 1)
+        return lo, lo, hi
+
+    @wp.func(module=M)
+    def box_more(c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i) -> bool:
+        """Whether cell c (reached by ``next_cell`` from lo) is still in the box [lo, hi]."""
+        return c[2] <= hi[2] and lo[0] <= hi[0] and lo[1] <= hi[1]
+
+    @wp.func(module=M)
+    def box_next(c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i) -> wp.vec3i:
+        """The cell after c in the box [lo, hi]: x fastest, then y, then z."""
+        n = c
+        n[0] = n[0] + 1
+        if n[0] > hi[0]:
+            n[0] = lo[0]
+            n[1] = n[1] + 1
+            if n[1] > hi[1]:
+                n[1] = lo[1]
+                n[2] = n[2] + 1
+        return n
+
+    @wp.func(module=M)
+    def next_cell(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i):
+        """The entries [k, e) of ``ids`` in cell c, and the cell after c in the box."""
+        b = cell_at(cells, c[0], c[1], c[2])
+        k = cells.start[b]
+        return k, k + cells.count[b], box_next(c, lo, hi)
+
+    @wp.func(module=M)
+    def take(cells: Cells, k: int):
+        """The particle at entry k of ``ids``, and the next entry."""
+        return cells.ids[k], k + 1
+
+    @wp.func(module=M)
+    def point_id(cells: Cells, k: int) -> int:
+        """The k-th particle in cell order (``wp.hash_grid_point_id``)."""
+        return cells.ids[k]
+
+    @wp.kernel(module=M)
+    def clear_cells(need: wp.array(dtype=wp.int32), key: wp.array(dtype=wp.int32),
+                    # outputs
+                    count: wp.array(dtype=wp.int32)):
+        if need[0] == 0:
+            return
+        count[key[wp.tid()]] = 0  # (the threads of a cell store the same 0)
+
+    @wp.kernel(module=M)
+    def count_cells(need: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), cells: Cells,
+                    # outputs
+                    key: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
+                    count: wp.array(dtype=wp.int32), builds: wp.array(dtype=wp.int32)):
+        if need[0] == 0:
+            return
+        i = wp.tid()
+        if i == 0:
+            builds[0] = builds[0] + 1
+        c = cell_of(cells, x[i])
+        key[i] = c
+        slot[i] = wp.atomic_add(count, c, 1)
+
+    @wp.kernel(module=M)
+    def tile_sums(need: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tiles: int, blocks: int,
+                  # outputs
+                  sums: wp.array(dtype=wp.int32)):
+        """sums[t] = the counts of tile t summed (block b takes tiles b, b + blocks, ...)."""
+        if need[0] == 0:
+            return
+        b = wp.tid()
+        for t in range(b, tiles, blocks):
+            a = wp.tile_load(count, shape=TILE, offset=t * TILE)
+            wp.tile_store(sums, wp.tile_sum(a), offset=t)
+
+    @wp.kernel(module=M)
+    def scan_sums(need: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32), chunks: int,
+                  # outputs
+                  offsets: wp.array(dtype=wp.int32)):
+        """offsets = the exclusive scan of sums (one block, TILE entries at a time)."""
+        if need[0] == 0:
+            return
+        carry = int(0)
+        for t in range(chunks):
+            a = wp.tile_load(sums, shape=TILE, offset=t * TILE)
+            s = wp.tile_scan_exclusive(a) + wp.tile_full(shape=TILE, value=carry, dtype=int)
+            wp.tile_store(offsets, s, offset=t * TILE)
+            carry += wp.tile_sum(a)[0]
+
+    @wp.kernel(module=M)
+    def tile_starts(need: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32),
+                    offsets: wp.array(dtype=wp.int32), tiles: int, blocks: int,
+                    # outputs
+                    start: wp.array(dtype=wp.int32)):
+        """start = the exclusive scan of the counts, in the tiles that hold particles: tile t's
+        own scan plus offsets[t]."""
+        if need[0] == 0:
+            return
+        b = wp.tid()
+        for t in range(b, tiles, blocks):
+            if sums[t] == 0:  # (the same branch for every thread of the block)
+                continue
+            a = wp.tile_load(count, shape=TILE, offset=t * TILE)
+            s = wp.tile_scan_exclusive(a) + wp.tile_full(shape=TILE, value=offsets[t], dtype=int)
+            wp.tile_store(start, s, offset=t * TILE)
+
+    @wp.kernel(module=M)
+    def scatter_cells(need: wp.array(dtype=wp.int32), key: wp.array(dtype=wp.int32),
+                      slot: wp.array(dtype=wp.int32), start: wp.array(dtype=wp.int32),
+                      # outputs
+                      unsorted: wp.array(dtype=wp.int32)):
+        if need[0] == 0:
+            return
+        i = wp.tid()
+        unsorted[start[key[i]] + slot[i]] = i
+
+    @wp.kernel(module=M)
+    def rank_cells(need: wp.array(dtype=wp.int32), key: wp.array(dtype=wp.int32),
+                   start: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32),
+                   unsorted: wp.array(dtype=wp.int32),
+                   # outputs
+                   ids: wp.array(dtype=wp.int32)):
+        if need[0] == 0:
+            return
+        i = wp.tid()
+        c = key[i]
+        first = start[c]
+        rank = int(0)
+        for m in range(first, first + count[c]):
+            if unsorted[m] < i:
+                rank += 1
+        ids[first + rank] = i
+
+    return SimpleNamespace(Cells=Cells, cell_coord=cell_coord, cell_at=cell_at, cell_of=cell_of,
+                           query_box=query_box, box_more=box_more, next_cell=next_cell, take=take,
+                           point_id=point_id, clear_cells=clear_cells,
+                            count_cells=count_cells, tile_sums=tile_sums,
+                           scan_sums=scan_sums, tile_starts=tile_starts, scatter_cells=scatter_cells,
+                           rank_cells=rank_cells)
+
+
+class CellList:
+    """The arrays of a cell list and its build (host side).
+
+    Args:
+        dims: buckets per axis (x, y, z).
+        cell_size: the cell width in m.
+        n: number of particles.
+        precision: "float32" or "float64".
+        device: a Warp device.
+    """
+
+    def __init__(self, dims: tuple[int, int, int], cell_size: float, n: int, precision: str, device):
+        import numpy as np
+
+        self.kernels = K = build(precision)
+        self.device = device
+        self.n = int(n)
+        self.dims = tuple(int(d) for d in dims)
+        ncells = self.dims[0] * self.dims[1] * self.dims[2]
+        if ncells >= 2 ** 31 or self.n >= 2 ** 31:
+            raise ValueError(f"a cell list of {ncells} cells and {n} particles does not fit 32-bit indices")
+        self.ncells = ncells
+        self.tiles = padded(ncells) // TILE
+        self.chunks = -(-self.tiles // TILE)
+        self.blocks = min(self.tiles, MAX_BLOCKS)
+        self._real = np.float32 if precision == "float32" else np.float64
+        zeros = functools.partial(wp.zeros, dtype=wp.int32, device=device)
+        self.count = zeros(self.tiles * TILE)
+        self.start = zeros(self.tiles * TILE)
+        self.sums = zeros(self.chunks * TILE)
+        self.offsets = zeros(self.chunks * TILE)
+        self.key = zeros(self.n)
+        self.slot = zeros(self.n)
+        self.unsorted = zeros(self.n)
+        self.ids = wp.array(np.arange(self.n, dtype=np.int32), dtype=wp.int32, device=device)
+        self.always = wp.ones(1, dtype=wp.int32, device=device)
+        self.builds = zeros(1)  # builds so far (diagnostics, tests)
+        cells = K.Cells()
+        cells.ids = self.ids
+        cells.start = self.start
+        cells.count = self.count
+        cells.dims = wp.vec3i(*self.dims)
+        self.cells = cells
+        self.cell_size = cell_size
+
+    @property
+    def cell_size(self) -> float:
+        """The cell width in m; a new one applies from the next build (and launches after it:
+        a captured CUDA graph keeps the value it was captured with)."""
+        return self._cell_size
+
+    @cell_size.setter
+    def cell_size(self, width: float) -> None:
+        if not (float(width) > 0.0):
+            raise ValueError(f"the cell width must be positive, got {width!r}")
+        self._cell_size = float(width)
+        self.cells.inv_width = self._real(1.0) / self._real(width)  # as wp.HashGrid rounds 1 / width
+
+    def build_count(self) -> int:
+        """How many times the cells have been sorted (one host synchronisation)."""
+        return int(self.builds.numpy()[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Device bytes of the cell list."""
+        return 4 * (4 * self.n + 2 * self.tiles * TILE + 2 * self.chunks * TILE + 1)
+
+    def build(self, positions: wp.array, need: wp.array | None = None) -> None:
+        """Sort the particles at ``positions`` into their cells, if ``need[0]`` (default: always);
+        no host synchronisation either way."""
+        K, dev = self.kernels, self.device
+        need = self.always if need is None else need
+        wp.launch(K.clear_cells, dim=self.n, inputs=[need, self.key], outputs=[self.count], device=dev)
+        wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells],
+                  outputs=[self.key, self.slot, self.count, self.builds], device=dev)
+        wp.launch_tiled(K.tile_sums, dim=[self.blocks], inputs=[need, self.count, self.tiles, self.blocks],
+                        outputs=[self.sums], block_dim=TILE_THREADS, device=dev)
+        wp.launch_tiled(K.scan_sums, dim=[1], inputs=[need, self.sums, self.chunks], outputs=[self.offsets],
+                        block_dim=TILE_THREADS, device=dev)
+        wp.launch_tiled(K.tile_starts, dim=[self.blocks], inputs=[need, self.count, self.sums, self.offsets,
+                                                                  self.tiles, self.blocks],
+                        outputs=[self.start], block_dim=TILE_THREADS, device=dev)
+        wp.launch(K.scatter_cells, dim=self.n, inputs=[need, self.key, self.slot, self.start],
+                  outputs=[self.unsorted], device=dev)
+        wp.launch(K.rank_cells, dim=self.n, inputs=[need, self.key, self.start, self.count, self.unsorted],
+                  outputs=[self.ids], device=dev)
