@@ -75,6 +75,7 @@ def build(precision: str) -> SimpleNamespace:
         count: wp.array(dtype=wp.int32)
         dims: wp.vec3i
         inv_width: Real  # 1 / cell width (1/m), rounded as wp.HashGrid rounds it
+        width: Real  # the cell width (m)
 
     @wp.func(module=M)
     def cell_coord(v: Real) -> int:
@@ -113,7 +114,7 @@ def build(precision: str) -> SimpleNamespace:
 
             c, lo, hi = query_box(cells, p, radius)
             while box_more(c, lo, hi):
-                k, e, c = next_cell(cells, c, lo, hi)
+                k, e, c = next_cell(cells, c, lo, hi, p, radius)
                 while k < e:
                     j, k = take(cells, k)
                     ...
@@ -149,11 +150,35 @@ def build(precision: str) -> SimpleNamespace:
         return n
 
     @wp.func(module=M)
-    def next_cell(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i):
-        """The entries [k, e) of ``ids`` in cell c, and the cell after c in the box."""
+    def beyond(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i, p: vec3, radius: Real) -> bool:
+        """Whether every particle in the bucket of cell c of the query box [lo, hi] lies farther
+        than ``radius`` from p. Along an axis where the box spans fewer cells than the bucket box
+        (``dims``), a particle of the bucket within the radius lies in cell c itself (its other
+        aliases, c +- dims, are outside the box, which covers the radius), so the distance from p
+        to c's box [c w, (c + 1) w] bounds it; along an axis the box spans in full (every bucket
+        once: a short 1D/2D axis, or a radius wider than the bucket box) nothing is known. Slack:
+        1 % of w and 1e-6 of |p| (the rounding of floor(x / w) against the box computed here)."""
+        w = cells.width
+        d2 = Real(0.0)
+        for a in range(3):
+            if hi[a] - lo[a] + 1 < cells.dims[a]:
+                first = Real(c[a]) * w
+                da = wp.max(wp.max(first - p[a], p[a] - (first + w)), Real(0.0))
+                d2 += da * da
+        reach = radius + Real(0.01) * w + Real(1.0e-6) * (wp.abs(p[0]) + wp.abs(p[1]) + wp.abs(p[2]))
+        return d2 > reach * reach
+
+    @wp.func(module=M)
+    def next_cell(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i, p: vec3, radius: Real):
+        """The entries [k, e) of ``ids`` in cell c of a query of ``radius`` around p (none where
+        the cell lies beyond the radius: in 3D 6.4 of the 27 cells around a point, on average,
+        with cells of the radius, so a quarter of the candidates), and the cell after c."""
+        after = box_next(c, lo, hi)
+        if beyond(cells, c, lo, hi, p, radius):
+            return 0, 0, after
         b = cell_at(cells, c[0], c[1], c[2])
         k = cells.start[b]
-        return k, k + cells.count[b], box_next(c, lo, hi)
+        return k, k + cells.count[b], after
 
     @wp.func(module=M)
     def take(cells: Cells, k: int):
@@ -258,7 +283,7 @@ def build(precision: str) -> SimpleNamespace:
         ids[first + rank] = i
 
     return SimpleNamespace(Cells=Cells, cell_coord=cell_coord, cell_at=cell_at, cell_of=cell_of,
-                           query_box=query_box, box_more=box_more, next_cell=next_cell, take=take,
+                           query_box=query_box, box_more=box_more, beyond=beyond, next_cell=next_cell, take=take,
                            point_id=point_id, clear_cells=clear_cells,
                             count_cells=count_cells, tile_sums=tile_sums,
                            scan_sums=scan_sums, tile_starts=tile_starts, scatter_cells=scatter_cells,
@@ -322,6 +347,7 @@ class CellList:
             raise ValueError(f"the cell width must be positive, got {width!r}")
         self._cell_size = float(width)
         self.cells.inv_width = self._real(1.0) / self._real(width)  # as wp.HashGrid rounds 1 / width
+        self.cells.width = self._real(width)
 
     def build_count(self) -> int:
         """How many times the cells have been sorted (one host synchronisation)."""

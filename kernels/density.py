@@ -64,7 +64,7 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
             if img == 0 or B.plane_distance(planes[img - 1], xi) < radius:
                 qc, qlo, qhi = CL.query_box(grid, q, radius)
                 while CL.box_more(qc, qlo, qhi):
-                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, q, radius)
                     while qk < qe:
                         j, qk = CL.take(grid, qk)
                         hij = Real(0.5) * (hi + h[j])
@@ -251,9 +251,10 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         hi = h[i]
         L = mat33()
         Mc = mat33()
-        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        reach = Real(SUPPORT) * h_max[0]
+        qc, qlo, qhi = CL.query_box(grid, xi, reach)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, reach)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 if j != i:
@@ -290,7 +291,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                 q = B.mirror_point(plane, xi)
                 qc, qlo, qhi = CL.query_box(grid, q, radius)
                 while CL.box_more(qc, qlo, qhi):
-                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, q, radius)
                     while qk < qe:
                         j, qk = CL.take(grid, qk)
                         # in the frame of the image: r_ij = x_i - image(x_j) = P (q - x_j)

@@ -82,9 +82,10 @@ def build(precision: str) -> SimpleNamespace:
         xi = x[i]
         hi = h[i]
         n = int(0)
-        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        reach = Real(SUPPORT) * h_max[0]
+        qc, qlo, qhi = CL.query_box(grid, xi, reach)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, reach)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 if j != i:
@@ -104,9 +105,10 @@ def build(precision: str) -> SimpleNamespace:
         xi = x[i]
         bi = body[i]
         found = int(-1)
-        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        reach = Real(SUPPORT) * h_max[0]
+        qc, qlo, qhi = CL.query_box(grid, xi, reach)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, reach)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 bj = body[j]

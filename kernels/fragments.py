@@ -94,7 +94,7 @@ def build(precision: str) -> SimpleNamespace:
         half = Real(0.5) * link_factor
         qc, qlo, qhi = CL.query_box(grid, xi, radius)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, radius)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 if j < i:  # each link once

@@ -591,9 +591,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         de = Real(0.0)
         mu_max = Real(0.0)
         xs = vec3()
-        qc, qlo, qhi = CL.query_box(grid, xi, Real(SUPPORT) * h_max[0])
+        reach = Real(SUPPORT) * h_max[0]
+        qc, qlo, qhi = CL.query_box(grid, xi, reach)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, reach)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 da, dde, mu, dxs = neighbour_terms(j, i, xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, x, v, h,
@@ -653,7 +654,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 a_img = vec3()
                 qc, qlo, qhi = CL.query_box(grid, q, radius)
                 while CL.box_more(qc, qlo, qhi):
-                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+                    qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, q, radius)
                     while qk < qe:
                         j, qk = CL.take(grid, qk)
                         hij = Real(0.5) * (hi + h[j])

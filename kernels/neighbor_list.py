@@ -141,7 +141,7 @@ def build(precision: str) -> SimpleNamespace:
         c_skin = int(0)  # of them, pairs only within the skin (r >= 2 h_ij), stored from the row's end
         qc, qlo, qhi = CL.query_box(grid, xi, radius)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, radius)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 d = xi - x[j]

@@ -5,8 +5,9 @@
   (1D, 2D and 3D layouts, float32 and float64, points at negative coordinates and beyond the
   box so that the wrap is exercised).
 - Against ``wp.HashGrid`` (Warp's own hashed grid, which the cells replace): the same particle
-  order and, for a query, the same candidates in the same order, so the pair sums the loops
-  form are the same bits as before.
+  order and, for a query, the same candidates in the same order less those of the cells beyond
+  the radius, so the points within it come in the same order and the pair sums the loops form
+  are the same bits as before.
 - A query visits every point within the radius, and no point twice (NumPy all pairs).
 - A build with the flag at 0 changes nothing; repeated builds of moving points clear the counts
   of the cells left; a grid of more than TILE^2 cells (the scan's carry over chunks).
@@ -100,7 +101,7 @@ def query_kernels(precision: str):
         c = int(0)
         qc, qlo, qhi = CL.query_box(grid, x[i], radius)
         while CL.box_more(qc, qlo, qhi):
-            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi)
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, x[i], radius)
             while qk < qe:
                 j, qk = CL.take(grid, qk)
                 if c < out.shape[1]:
@@ -126,8 +127,11 @@ def query_kernels(precision: str):
 @pytest.mark.parametrize("reach", [1.0, 2.5])
 def test_query_visits_what_the_hash_grid_visits(rng, dimension, reach, precision, device):
     """Radius one cell (the solver's case) and 2.5 cells (more cells along z than the 3D box
-    holds: every bucket once). Candidates equal the hash grid's, in order; filtered by distance
-    they hold every NumPy pair within the radius, none twice."""
+    holds: every bucket once). The cells' candidates are the hash grid's, in its order, less those
+    of the cells that lie beyond the radius (``beyond``): the points within the radius come in
+    the same order through both (so the sums are the same bits), every NumPy pair within the
+    radius among them, none twice; in 3D with cells of the radius a quarter of the candidates
+    goes (6.4 of 27 cells lie beyond it on average)."""
     T = real_types(precision)
     real = np.dtype(T.np_dtype).type
     dims, width, n = LAYOUTS[dimension], 0.05, 400
@@ -145,18 +149,22 @@ def test_query_visits_what_the_hash_grid_visits(rng, dimension, reach, precision
         count = wp.zeros(n, dtype=wp.int32, device=device)
         wp.launch(kernel, dim=n, inputs=[g, xa, radius], outputs=[out, count], device=device)
         got[name] = (out.numpy(), count.numpy())
-    np.testing.assert_array_equal(got["cells"][1], got["hash"][1])
-    np.testing.assert_array_equal(got["cells"][0], got["hash"][0])
-    out, count = got["cells"]
-    assert count.max() <= n
+    (out, count), (h_out, h_count) = got["cells"], got["hash"]
+    assert count.max() <= n and h_count.max() <= n
     r = np.linalg.norm(x[:, None, :].astype(np.float64) - x[None, :, :], axis=2)
     for i in range(n):
-        cand = out[i, : count[i]]
+        cand, h_cand = out[i, : count[i]], h_out[i, : h_count[i]]
         assert len(set(cand)) == len(cand), f"point {i}: a candidate visited twice"
-        # every point within the radius is a candidate (0.1 % margin: the cell of a point at the
-        # radius's edge depends on the precision's rounding), the point itself included
-        assert set(np.flatnonzero(r[i] < 0.999 * radius)) <= set(cand) and i in cand, i
-    assert (count > 0).all() and np.mean([len(set(out[i, : count[i]])) for i in range(n)]) > 3
+        position = {j: k for k, j in enumerate(h_cand)}
+        assert all(j in position for j in cand) and np.all(np.diff([position[j] for j in cand]) > 0), i
+        # within the radius (0.1 % margin: the cell of a point at the radius's edge depends on
+        # the rounding): the same points in the same order, every NumPy pair, the point itself
+        near, h_near = cand[r[i, cand] < 0.999 * radius], h_cand[r[i, h_cand] < 0.999 * radius]
+        np.testing.assert_array_equal(near, h_near, err_msg=f"point {i}")
+        assert set(np.flatnonzero(r[i] < 0.999 * radius)) == set(near) and i in near, i
+    assert (count > 0).all() and np.mean(count) > 3
+    if dimension == 3 and reach == 1.0:
+        assert count.sum() < 0.85 * h_count.sum(), (count.sum(), h_count.sum())
 
 
 def test_flag_off_changes_nothing_and_large_grids_scan_in_chunks(rng, precision, device):
