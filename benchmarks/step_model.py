@@ -233,6 +233,8 @@ def launch_bytes(rec: dict, n: int, listed: float, off: set) -> tuple[float, dic
         elem = wp.types.type_size_in_bytes(value.dtype)
         if value.ndim == 2:  # the neighbour list (capacity, n): the entries the rows hold
             nbytes = 4.0 * listed * n
+        elif kernel.module.name.startswith("sphwarp.kernels.cells") and value.size != n:
+            nbytes = float(n * elem)  # the cell table: one element a particle, at its cell
         else:  # per-particle arrays, and small ones (materials, dt, flaw thresholds): every element once
             nbytes = float(value.size * elem)
         if row_test_only:
@@ -242,19 +244,23 @@ def launch_bytes(rec: dict, n: int, listed: float, off: set) -> tuple[float, dic
 
 
 def grid_candidates(x: np.ndarray, cell: float) -> float:
-    """Mean number of points in the 27 cells around each point's cell (what a HashGrid query of
-    radius ``cell`` visits)."""
+    """Mean number of points a query of radius ``cell`` visits in the cells of that width
+    (kernels/cells.py): those of the 27 cells around each point's cell that do not lie beyond
+    the radius (``beyond``)."""
     keys = np.floor(x / cell).astype(np.int64)
     keys -= keys.min(axis=0)
     shape = keys.max(axis=0) + 3
     occ = np.zeros(shape, dtype=np.int64)
     np.add.at(occ, tuple((keys + 1).T), 1)
-    total = np.zeros_like(occ)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                total += np.roll(occ, (dx, dy, dz), axis=(0, 1, 2))
-    return float(total[tuple((keys + 1).T)].mean())
+    origin = np.floor(x.min(axis=0) / cell) * cell  # the lower corner of the cell of keys 0
+    total = np.zeros(len(x))
+    for off in np.ndindex(3, 3, 3):
+        off = np.array(off) - 1
+        first = origin + (keys + off) * cell  # the visited cell's box: [first, first + cell]
+        d = np.maximum(np.maximum(first - x, x - (first + cell)), 0.0)
+        kept = np.sum(d * d, axis=1) <= cell * cell
+        total += kept * occ[tuple((keys + 1 + off).T)]
+    return float(total.mean())
 
 
 def resident_arrays(sim) -> dict[str, int]:
