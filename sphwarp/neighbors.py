@@ -1,6 +1,7 @@
 """Neighbour search: a cell list (kernels/cells.py: a counting sort by cell, built only when
 a device flag asks for it) and, built from it once per rate evaluation, a stored neighbour list
-(kernels/neighbor_list.py) that the pair loops share.
+(kernels/neighbor_list.py) that the pair loops share. :class:`CellList` holds the cells' arrays
+and launches their build; :class:`NeighborGrid` the list around it.
 
 The cell size equals the search radius 2 h_max, so a query scans 3^d cells. The cells are
 hashed into a box whose dimensions are chosen per problem dimension: a 1D rod gets all its
@@ -19,13 +20,15 @@ low-memory option).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import warp as wp
 
+from sphwarp.kernels import cells as cell_kernels
 from sphwarp.kernels import neighbor_list as neighbor_list_kernels
-from sphwarp.kernels.cells import CellList
+from sphwarp.kernels.cells import MAX_BLOCKS, TILE, TILE_THREADS
 
 #: Spare room of a new or grown list over the largest count seen (compression during a run).
 HEADROOM = 1.3
@@ -37,6 +40,93 @@ def lattice_neighbours(dimension: int, h_over_dx: float) -> float:
     q = 2.0 * h_over_dx
     volume = {1: 2.0 * q, 2: math.pi * q * q, 3: 4.0 / 3.0 * math.pi * q ** 3}[dimension]
     return volume - 1.0
+
+
+class CellList:
+    """The arrays of a cell list and its build (kernels/cells.py).
+
+    Args:
+        dims: buckets per axis (x, y, z).
+        cell_size: the cell width in m.
+        n: number of particles.
+        precision: "float32" or "float64".
+        device: a Warp device.
+    """
+
+    def __init__(self, dims: tuple[int, int, int], cell_size: float, n: int, precision: str, device):
+        self.kernels = K = cell_kernels.build(precision)
+        self.device = device
+        self.n = int(n)
+        self.dims = tuple(int(d) for d in dims)
+        ncells = self.dims[0] * self.dims[1] * self.dims[2]
+        if ncells >= 2 ** 31 or self.n >= 2 ** 31:
+            raise ValueError(f"a cell list of {ncells} cells and {n} particles does not fit 32-bit indices")
+        self.ncells = ncells
+        self.tiles = cell_kernels.padded(ncells) // TILE
+        self.chunks = -(-self.tiles // TILE)
+        self.blocks = min(self.tiles, MAX_BLOCKS)
+        self._real = np.float32 if precision == "float32" else np.float64
+        zeros = functools.partial(wp.zeros, dtype=wp.int32, device=device)
+        self.count = zeros(self.tiles * TILE)
+        self.start = zeros(self.tiles * TILE)
+        self.sums = zeros(self.chunks * TILE)
+        self.offsets = zeros(self.chunks * TILE)
+        self.key = zeros(self.n)
+        self.slot = zeros(self.n)
+        self.unsorted = zeros(self.n)
+        self.ids = wp.array(np.arange(self.n, dtype=np.int32), dtype=wp.int32, device=device)
+        self.always = wp.ones(1, dtype=wp.int32, device=device)
+        self.builds = zeros(1)  # builds so far (diagnostics, tests)
+        cells = K.Cells()
+        cells.ids = self.ids
+        cells.start = self.start
+        cells.count = self.count
+        cells.dims = wp.vec3i(*self.dims)
+        self.cells = cells
+        self.cell_size = cell_size
+
+    @property
+    def cell_size(self) -> float:
+        """The cell width in m; a new one applies from the next build (and launches after it:
+        a captured CUDA graph keeps the value it was captured with)."""
+        return self._cell_size
+
+    @cell_size.setter
+    def cell_size(self, width: float) -> None:
+        if not (float(width) > 0.0):
+            raise ValueError(f"the cell width must be positive, got {width!r}")
+        self._cell_size = float(width)
+        self.cells.inv_width = self._real(1.0) / self._real(width)  # as wp.HashGrid rounds 1 / width
+        self.cells.width = self._real(width)
+
+    def build_count(self) -> int:
+        """How many times the cells have been sorted (one host synchronisation)."""
+        return int(self.builds.numpy()[0])
+
+    @property
+    def nbytes(self) -> int:
+        """Device bytes of the cell list."""
+        return 4 * (4 * self.n + 2 * self.tiles * TILE + 2 * self.chunks * TILE + 1)
+
+    def build(self, positions: wp.array, need: wp.array | None = None) -> None:
+        """Sort the particles at ``positions`` into their cells, if ``need[0]`` (default: always);
+        no host synchronisation either way."""
+        K, dev = self.kernels, self.device
+        need = self.always if need is None else need
+        wp.launch(K.clear_cells, dim=self.n, inputs=[need, self.key], outputs=[self.count], device=dev)
+        wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells],
+                  outputs=[self.key, self.slot, self.count, self.builds], device=dev)
+        wp.launch_tiled(K.tile_sums, dim=[self.blocks], inputs=[need, self.count, self.tiles, self.blocks],
+                        outputs=[self.sums], block_dim=TILE_THREADS, device=dev)
+        wp.launch_tiled(K.scan_sums, dim=[1], inputs=[need, self.sums, self.chunks], outputs=[self.offsets],
+                        block_dim=TILE_THREADS, device=dev)
+        wp.launch_tiled(K.tile_starts, dim=[self.blocks], inputs=[need, self.count, self.sums, self.offsets,
+                                                                  self.tiles, self.blocks],
+                        outputs=[self.start], block_dim=TILE_THREADS, device=dev)
+        wp.launch(K.scatter_cells, dim=self.n, inputs=[need, self.key, self.slot, self.start],
+                  outputs=[self.unsorted], device=dev)
+        wp.launch(K.rank_cells, dim=self.n, inputs=[need, self.key, self.start, self.count, self.unsorted],
+                  outputs=[self.ids], device=dev)
 
 
 class NeighborGrid:

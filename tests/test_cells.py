@@ -1,4 +1,5 @@
-"""The cell list (kernels/cells.py): a counting sort by cell whose build a device flag can skip.
+"""The cell list (kernels/cells.py; sphwarp/neighbors.py ``CellList``): a counting sort by cell
+whose build a device flag can skip.
 
 - Against NumPy: ``ids`` is every particle sorted by (bucket, index), and ``start`` the bucket
   ranges, with the bucket of a point computed in NumPy from floor(x / w) wrapped into ``dims``
@@ -22,8 +23,9 @@ import pytest
 import warp as wp
 
 from sphwarp.kernels import cells as cell_kernels
-from sphwarp.kernels.cells import TILE, CellList
+from sphwarp.kernels.cells import TILE
 from sphwarp.kernels.types import real_types
+from sphwarp.neighbors import CellList
 
 LAYOUTS = {1: (512, 1, 1), 2: (24, 24, 1), 3: (8, 6, 5)}
 
