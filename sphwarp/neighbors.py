@@ -113,6 +113,8 @@ class CellList:
         no host synchronisation either way."""
         K, dev = self.kernels, self.device
         need = self.always if need is None else need
+        if need.device.is_cpu and int(need.numpy()[0]) == 0:
+            return  # (CPU launches run in order on the host: the flag is readable, no launch needed)
         wp.launch(K.clear_cells, dim=self.n, inputs=[need, self.key], outputs=[self.count], device=dev)
         wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells],
                   outputs=[self.key, self.slot, self.count, self.builds], device=dev)
