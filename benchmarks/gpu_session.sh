@@ -22,8 +22,8 @@
 #   sweep    4e6 and 2e7 particles (environment from SWEEP_ENV, e.g. "SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1")
 #   part     (2026-12-19) the defaults at 1e6 in float32 beside base_pkg, float64, the new code's CUDA tests,
 #            kernel_times in float32 if time is left
-#   mini     (a few minutes) the cell list's CUDA tests, the defaults at 1e6 in float32 (and base_pkg's) and float64,
-#            the CUDA tests of the atomics and fused passes
+#   mini     (a few minutes) the cell list's CUDA tests, bench_neighbours of HEAD and prev_pkg (the hash grid),
+#            the defaults at 1e6 in float32 (and base_pkg's) and float64, the CUDA tests of the atomics and fused passes
 #   part64   float64 at 1e6 beside base_pkg, the CUDA tests of the list, atomics and pair kernels,
 #            kernel_times in float32
 #   part2    kernel_times in float32 and float64, float64 at blocks of 128 and 192 threads, float32 at 128 with 72 registers, skins 0.05, 0.15, 0.2
@@ -178,6 +178,16 @@ if [[ +$mode+ == *+mini+* ]]; then  # a few minutes only: the cell list's CUDA t
       -k "cuda and (cells or Cells or skip or list_matches)" > "$R/pytest_cells.log" 2>&1
     log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cells.log"
   fi
+  for pkg in . baseline_src/prev_pkg; do  # the cells' sort and the list build, against the hash grid's (25301f7)
+    (( $(left) > 240 )) || break
+    tag=$([[ $pkg == . ]] && echo head || echo prev)
+    [[ -d $pkg ]] || continue
+    pp=/root/site; [[ $tag == prev ]] && pp=$PWD/$pkg:/root/site
+    log "start neighbours $tag"
+    PYTHONPATH=$pp timeout 60 python3 $pkg/benchmarks/bench_neighbours.py --device ${SESSION_DEVICE:-cuda:0} \
+      --size ${SESSION_SIZE:-1e6} --out "$R/neighbours_$tag.json" > "$R/neighbours_$tag.log" 2>&1
+    log "end neighbours $tag rc=$?"; tail -1 "$R/neighbours_$tag.log"
+  done
   B3="--sizes ${SESSION_SIZE:-1e6} --steps 10 --repeats 3"
   bench defaults 100 -- $B3 --precisions float32
   bench base_defaults 90 -- $B3 --precisions float32
