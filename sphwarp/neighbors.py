@@ -103,11 +103,6 @@ class CellList:
         """How many times the cells have been sorted (one host synchronisation)."""
         return int(self.builds.numpy()[0])
 
-    @property
-    def nbytes(self) -> int:
-        """Device bytes of the cell list."""
-        return 4 * (4 * self.n + 2 * self.tiles * TILE + 2 * self.chunks * TILE + 1)
-
     def build(self, positions: wp.array, need: wp.array | None = None) -> None:
         """Sort the particles at ``positions`` into their cells, if ``need[0]`` (default: always);
         no host synchronisation either way."""
