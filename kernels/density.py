@@ -74,9 +74,10 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         rho[i] = total
 
     @wp.func(module=M)
-    def gradient_terms_inv(rij: vec3, inv_h: Real, vol: Real, vji: vec3, corrected: int, p: SPHParams):
-        """``gradient_terms`` given 1/h_ij."""
-        gw = vol * K.kernel_gradient_inv(rij, wp.length(rij), inv_h, p)
+    def gradient_terms_inv(rij: vec3, hij: Real, inv_h: Real, vol: Real, vji: vec3, corrected: int, p: SPHParams):
+        """``gradient_terms`` given 1/h_ij too."""
+        r, inv_r = K.pair_distance(rij)
+        gw = vol * K.pair_gradient(rij, r, inv_r, hij, inv_h, p)
         return wp.outer(vji, gw), wp.outer(rij, gw)
 
     @wp.func(module=M)
@@ -89,7 +90,7 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         # no test here: every lane of a warp runs the same instructions. V_j grad W is formed
         # once (3 products, not 9 per sum); dM is formed whether or not it is used (``corrected``
         # is uniform, and a branch costs the moves that merge its result).
-        return gradient_terms_inv(rij, Real(1.0) / hij, vol, vji, corrected, p)
+        return gradient_terms_inv(rij, hij, Real(1.0) / hij, vol, vji, corrected, p)
 
     @wp.kernel(module=M)
     def adapt_smoothing_length(mass: wp.array(dtype=Real), rho: wp.array(dtype=Real), p: SPHParams,
@@ -221,7 +222,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
             p1 = load4(packed, n + j)
             hij = Real(0.5) * (hi + p0[3])
             inv_h = D.kernel.pair_inverse_h(hij, hi, inv_hi)  # (float64: 1/h_i where h_ij = h_i)
-            dL, dM = D.gradient_terms_inv(xi - vec3(p0[0], p0[1], p0[2]), inv_h, p1[3],
+            dL, dM = D.gradient_terms_inv(xi - vec3(p0[0], p0[1], p0[2]), hij, inv_h, p1[3],
                                           vec3(p1[0], p1[1], p1[2]) - vi, corrected, p)
             L += dL
             Mc -= dM

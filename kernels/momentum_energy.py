@@ -274,19 +274,19 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         return inv_hi, wi
 
     @wp.func(module=M)
-    def pair_terms(rij: vec3, hij: Real, inv_h: Real, vij: vec3, ti: mat33, tj: mat33, ri: mat33, rj: mat33,
-                   use_art: int, inv_ws: Real, offset_ij: Real, art_n: Real, corrected: int, ci: Real, cj: Real,
-                   rhoi: Real, rhoj: Real, hg: Real, lbar: mat33, xsph: Real, p: SPHParams):
+    def pair_terms(rij: vec3, r: Real, inv_r: Real, hij: Real, inv_h: Real, vij: vec3, ti: mat33, tj: mat33,
+                   ri: mat33, rj: mat33, use_art: int, inv_ws: Real, offset_ij: Real, art_n: Real, corrected: int,
+                   ci: Real, cj: Real, rhoi: Real, rhoj: Real, hg: Real, lbar: mat33, xsph: Real, p: SPHParams):
         """Force per unit m_j on i (m/s^2 per kg), its energy term (W/kg per kg), |mu_ij| and, with
         ``xsph`` > 0, W_ij / rhobar_ij (m^-d per kg/m^d: the XSPH weight per unit m_j; else 0).
         ``ti``, ``tj`` are sigma/rho^2 B of the two particles (B = I uncorrected), ``ri``, ``rj``
-        their artificial-stress tensors, ``inv_h`` = 1/h_ij, ``inv_ws`` = 1/f(s_ij/h_ij) with s_ij the
-        mean initial spacing (``pair_weight``; W(r)/W(s) = f(r/h)/f(s/h)) and ``offset_ij`` the mean
-        reference-lattice weight c subtracted from f^n (0: Monaghan's form). With
-        ``hg`` > 0, the hourglass viscosity acts on the part of v_ij that the mean velocity
-        gradient ``lbar`` = (L_i + L_j)/2 does not explain."""
-        r = wp.length(rij)
-        gw = K.kernel_gradient_inv(rij, r, inv_h, p)
+        their artificial-stress tensors, ``r``, ``inv_r`` = |r_ij|, 1/|r_ij| (sph_kernel
+        ``pair_distance``), ``inv_h`` = 1/h_ij, ``inv_ws`` = 1/f(s_ij/h_ij) with s_ij the mean
+        initial spacing (``pair_weight``; W(r)/W(s) = f(r/h)/f(s/h)) and ``offset_ij`` the mean
+        reference-lattice weight c subtracted from f^n (0: Monaghan's form). With ``hg`` > 0, the
+        hourglass viscosity acts on the part of v_ij that the mean velocity gradient ``lbar`` =
+        (L_i + L_j)/2 does not explain."""
+        gw = K.pair_gradient(rij, r, inv_r, hij, inv_h, p)
         cbar = Real(0.5) * (ci + cj)
         rhobar = Real(0.5) * (rhoi + rhoj)
         av = E.artificial_viscosity(vij, rij, r, hij, cbar, rhobar, p)
@@ -317,10 +317,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         return fs + fc, de, av[1], wr
 
     @wp.func(module=M)
-    def pair_contribution(rij: vec3, hij: Real, hi: Real, inv_hi: Real, wi: Real, vi: vec3, ti: mat33, ri: mat33,
-                          spi: Real, ofi: Real, ci: Real, rhoi: Real, li: mat33, vj: vec3, mj: Real, rhoj: Real,
-                          cj: Real, spj: Real, ofj: Real, tj: mat33, rj: mat33, lj: mat33, use_art_stress: int,
-                          art_n: Real, corrected: int, hg: Real, xsph: Real, p: SPHParams):
+    def pair_contribution(rij: vec3, r: Real, inv_r: Real, hij: Real, hi: Real, inv_hi: Real, wi: Real, vi: vec3,
+                          ti: mat33, ri: mat33, spi: Real, ofi: Real, ci: Real, rhoi: Real, li: mat33, vj: vec3,
+                          mj: Real, rhoj: Real, cj: Real, spj: Real, ofj: Real, tj: mat33, rj: mat33, lj: mat33,
+                          use_art_stress: int, art_n: Real, corrected: int, hg: Real, xsph: Real, p: SPHParams):
         """m_j times the pair terms of a neighbour within the support, |mu_ij| and the XSPH term
         m_j / rhobar_ij (v_j - v_i) W_ij (zero without ``xsph``; both loops).
         float64: ``inv_hi`` = 1/h_i and ``wi`` = 1/f(s_i/h_i) (``row_constants``) stand in for the
@@ -345,8 +345,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
             if hg > Real(0.0):
                 lbar = Real(0.5) * (li + lj)
         vij = vi - vj
-        force, de_j, mu, wr = pair_terms(rij, hij, inv_h, vij, ti, tj, ri, rj, use_art_stress, inv_ws, of_ij, art_n,
-                                         corrected, ci, cj, rhoi, rhoj, hg, lbar, xsph, p)
+        force, de_j, mu, wr = pair_terms(rij, r, inv_r, hij, inv_h, vij, ti, tj, ri, rj, use_art_stress, inv_ws, of_ij,
+                                         art_n, corrected, ci, cj, rhoi, rhoj, hg, lbar, xsph, p)
         return mj * force, mj * de_j, mu, (-mj * wr) * vij
 
     @wp.func(module=M)
@@ -380,14 +380,14 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         q0 = load4(packed, j)
         hij = Real(0.5) * (hi + q0[3])
         rij = xi - vec3(q0[0], q0[1], q0[2])
-        r = wp.length(rij)
+        r, inv_r = K.pair_distance(rij)
         if r >= Real(SUPPORT) * hij or r <= Real(0.0):  # listed pairs within the skin only
             return vec3(), Real(0.0), Real(0.0), vec3()
         q1 = load4(packed, n + j)
         q2 = load4(packed, 2 * n + j)
         tj, rj = packed_tensors(packed, j, n)
         lj = hourglass_gradient(j, hg_grad_v, hg)
-        return pair_contribution(rij, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li,
+        return pair_contribution(rij, r, inv_r, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li,
                                  vec3(q1[0], q1[1], q1[2]), q1[3], q2[0], q2[1], q2[2], q2[3], tj, rj, lj,
                                  use_art_stress, art_n, corrected, hg, xsph, p)
 
@@ -425,7 +425,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         ``stress_tensors``): ``pair_contribution``; zero outside the support."""
         hij = Real(0.5) * (hi + h[j])
         rij = xi - x[j]
-        r = wp.length(rij)
+        r, inv_r = K.pair_distance(rij)
         if j == i or r >= Real(SUPPORT) * hij or r <= Real(0.0):
             return vec3(), Real(0.0), Real(0.0), vec3()
         tj, rj = stress_tensors(j, packed, stress_term, art_stress, use_art_stress)
@@ -436,8 +436,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 spj = spacing[j]
                 ofj = art_offset[j]
         lj = hourglass_gradient(j, hg_grad_v, hg)
-        return pair_contribution(rij, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li, v[j], mass[j], rho[j],
-                                 sound_speed[j],
+        return pair_contribution(rij, r, inv_r, hij, hi, inv_hi, wi, vi, ti, ri, spi, ofi, ci, rhoi, li, v[j], mass[j],
+                                 rho[j], sound_speed[j],
                                  spj, ofj, tj, rj, lj, use_art_stress, art_n, corrected, hg, xsph, p)
 
     @wp.func(module=M)
@@ -659,7 +659,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                         j, qk = CL.take(grid, qk)
                         hij = Real(0.5) * (hi + h[j])
                         rij = P @ (q - x[j])  # x_i - image(x_j)
-                        r = wp.length(rij)
+                        r, inv_r = K.pair_distance(rij)
                         if r < Real(SUPPORT) * hij and r > Real(0.0):
                             tj, rj = stress_tensors(j, packed, stress_term, art_stress, use_art_stress)
                             if wp.static(ART):
@@ -676,7 +676,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                                 if use_art_stress != 0:
                                     inv_ws = pair_weight(Real(0.5) * (spi + spacing[j]), inv_h, p)
                             vij = vi - P @ v[j]
-                            force, de_j, mu, wr = pair_terms(rij, hij, inv_h, vij, ti, P @ tj @ P, ri, rj,
+                            force, de_j, mu, wr = pair_terms(rij, r, inv_r, hij, inv_h, vij, ti, P @ tj @ P, ri, rj,
                                                              use_art_stress, inv_ws,
                                                              Real(0.5) * (ofi + art_offset[j]), art_n, corrected, ci,
                                                              sound_speed[j], rhoi, rho[j], hourglass, lbar, xsph, p)

@@ -24,7 +24,12 @@ of W and dW/dr is a polynomial in q. The CUDA pair loops use it (kernels/momentu
 Both builds divide once per evaluation, 1/h, the rest multiplications: W = sigma_d (1/h)^d f(q),
 dW/dr = sigma_d (1/h)^(d+1) f'(q), grad W = sigma_d (1/h)^(d+2) (f'(q)/q) r_ij with q = r (1/h),
 where f'(q)/q is a polynomial for the Wendland kernels (the cubic spline's outer piece divides
-by q).
+by q). The pair loops take r and grad W from ``pair_distance`` and ``pair_gradient``: in float64
+these get r and 1/r from one reciprocal square root on CUDA (kernels/rsqrt.py) and the cubic
+spline's outer piece as f'(q) h/r, so a float64 pair has neither the square root nor that
+division (SASS, sm_90, 3D cubic spline: 410 instructions a neighbour in the momentum loop
+against 430, 123 in the velocity-gradient loop against 141); in float32 they are ``wp.length``
+and ``kernel_gradient_inv``.
 """
 
 import functools
@@ -33,6 +38,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
+from . import rsqrt
 from .types import KERNEL_TYPES, module_name, real_types
 
 #: Normalisation constants sigma_d for q = r/h (Wendland constants already divided by 2^d).
@@ -68,6 +74,8 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
     # Even constant expressions must be folded here: inside a kernel `35.0 / 3.0` is evaluated
     # in float32 (untyped literals are float32), which cost float64 W a 3.5e-9 relative error.
     c35_3, c56_3, c14_3 = 35.0 / 3.0, 56.0 / 3.0, 14.0 / 3.0
+    if SHORTCUT_H:
+        distance_and_inverse = rsqrt.build()
 
     @wp.func(module=M)
     def kind(p: SPHParams) -> int:
@@ -174,6 +182,17 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         return -Real(c14_3) * (Real(1.0) + Real(2.5) * q) * a * a * a * a * a
 
     @wp.func(module=M)
+    def shape_derivative_over_q_inv(q: Real, inv_q: Real, kernel_type: int, dimension: int) -> Real:
+        """f'(q)/q given 1/q (any value at q = 0): the cubic spline's outer piece multiplies by
+        1/q instead of dividing, and its two pieces are selected without a branch (both are a few
+        products); the Wendland kernels are ``shape_derivative_over_q``."""
+        if kernel_type == 0:
+            t = Real(2.0) - q
+            outer = wp.where(q < Real(2.0), -Real(0.75) * t * t * inv_q, Real(0.0))
+            return wp.where(q < Real(1.0), -Real(3.0) + Real(2.25) * q, outer)
+        return shape_derivative_over_q(q, kernel_type, dimension)
+
+    @wp.func(module=M)
     def kernel_w_inv(r: Real, inv_h: Real, p: SPHParams) -> Real:
         """W(r, h) given 1/h (1/m^d)."""
         d = dim(p)
@@ -234,6 +253,27 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         r_ij = x_i - x_j, q = r/h; zero at r = 0 (r_ij = 0, f'(q)/q finite)."""
         return kernel_gradient_inv(rij, r, Real(1.0) / h, p)
 
+    @wp.func(module=M)
+    def pair_distance(rij: T.vec3):
+        """(r, 1/r) of a pair, r = |r_ij| (m); 1/r (1/m) is 0 at r = 0 and, in float32, always
+        (unused there). float64: both from one reciprocal square root on CUDA (kernels/rsqrt.py),
+        for a square root and a division less per pair (``pair_gradient``)."""
+        if wp.static(SHORTCUT_H):
+            d = distance_and_inverse(wp.dot(rij, rij))
+            return d[0], d[1]
+        return wp.length(rij), Real(0.0)
+
+    @wp.func(module=M)
+    def pair_gradient(rij: T.vec3, r: Real, inv_r: Real, h: Real, inv_h: Real, p: SPHParams) -> T.vec3:
+        """grad_i W(r, h) given r and 1/r (``pair_distance``), h and 1/h. float64: f'(q)/q with
+        1/q = h (1/r), no division; float32: ``kernel_gradient_inv``, the same bits as before."""
+        if wp.static(SHORTCUT_H):
+            kt = kind(p)
+            d = dim(p)
+            return (rij * inv_h) * (normalisation(kt, d) * (h_power(inv_h, d) * inv_h) * shape_derivative_over_q_inv(
+                r * inv_h, h * inv_r, kt, d))
+        return kernel_gradient_inv(rij, r, inv_h, p)
+
     @wp.kernel(module=M)
     def evaluate_kernel(r: wp.array(dtype=Real), h: Real, p: SPHParams,
                         # outputs
@@ -251,11 +291,22 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
         i = wp.tid()
         grad[i] = kernel_gradient(rij[i], wp.length(rij[i]), h, p)
 
+    @wp.kernel(module=M)
+    def evaluate_pair_gradient(rij: wp.array(dtype=T.vec3), h: Real, p: SPHParams,
+                               # outputs
+                               grad: wp.array(dtype=T.vec3), r: wp.array(dtype=Real)):
+        """Tabulate the pair loops' grad_i W and r (``pair_distance``, ``pair_gradient``; for tests)."""
+        i = wp.tid()
+        ri, inv_r = pair_distance(rij[i])
+        grad[i] = pair_gradient(rij[i], ri, inv_r, h, Real(1.0) / h, p)
+        r[i] = ri
+
     return SimpleNamespace(kernel_w=kernel_w, kernel_dwdr=kernel_dwdr, kernel_gradient=kernel_gradient,
                            kernel_gradient_inv=kernel_gradient_inv, kernel_ratio=kernel_ratio, shape_at=shape_at,
                            kernel_w_inv=kernel_w_inv,
-                           pair_inverse_h=pair_inverse_h,
-                           evaluate_kernel=evaluate_kernel, evaluate_gradient=evaluate_gradient, h_power=h_power,
+                           pair_inverse_h=pair_inverse_h, pair_distance=pair_distance, pair_gradient=pair_gradient,
+                           evaluate_kernel=evaluate_kernel, evaluate_gradient=evaluate_gradient,
+                           evaluate_pair_gradient=evaluate_pair_gradient, h_power=h_power,
                            module=M)
 
 

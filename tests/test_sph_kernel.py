@@ -238,6 +238,43 @@ def test_gradient_is_dwdr_along_rij(kernel, dimension, precision, device):
     assert np.all(np.einsum("ia,ia->i", grad, rij)[(r > 0) & (r < 1.98 * H)] < 0.0)  # attractive: W falls with r
 
 
+def tabulate_pair_gradient(rij: np.ndarray, h: float, kernel: str, dimension: int, precision: str,
+                           device: str = "cpu", static: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(grad_i W, r) at separations rij through the pair loops' ``pair_distance`` and
+    ``pair_gradient`` (the evaluate_pair_gradient Warp kernel), float64."""
+    T = real_types(precision)
+    K = sph_kernel.build(precision, *(static or ()))
+    ra = wp.array(np.asarray(rij, dtype=T.np_dtype), dtype=T.vec3, device=device)
+    g = wp.zeros(len(rij), dtype=T.vec3, device=device)
+    r = wp.zeros(len(rij), dtype=T.Real, device=device)
+    wp.launch(K.evaluate_pair_gradient, dim=len(rij), inputs=[ra, h, params(precision, kernel, dimension)],
+              outputs=[g, r], device=device)
+    return g.numpy().astype(np.float64), r.numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("static", [False, True], ids=["general", "specialised"])
+@pytest.mark.parametrize("dimension", DIMENSIONS)
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_pair_gradient_equals_kernel_gradient(kernel, dimension, precision, static, device):
+    # The pair loops' r and grad W (kernels/sph_kernel.py pair_distance, pair_gradient). float32:
+    # wp.length and kernel_gradient_inv, so the same bits as tabulate_gradient. float64: r = r^2
+    # rsqrt(r^2) and the cubic spline's f'(q)/q times h/r instead of divided by q: within 2 ulp
+    # (rsqrt 1 ulp, one product) of |r_ij| and 1e-13 of the largest |grad W| (as test (f)), and
+    # exactly 0 at r = 0 (where 1/r is inf) and beyond the support.
+    st = (KERNEL_TYPES[kernel], dimension) if static else None
+    rij = separations(dimension, precision)
+    grad, r = tabulate_pair_gradient(rij, H, kernel, dimension, precision, device, st)
+    ref = tabulate_gradient(rij, H, kernel, dimension, precision, device, st)
+    r_ref = np.linalg.norm(rij, axis=1)
+    assert np.abs(r - r_ref).max() <= 2.0 * np.finfo(real_types(precision).np_dtype).eps * r_ref.max()
+    if precision == "float32":
+        assert np.array_equal(grad, ref)
+        return
+    assert np.abs(grad - ref).max() <= 1e-13 * np.abs(ref).max()
+    assert np.all(grad[0] == 0.0) and r[0] == 0.0
+    assert np.all(grad[r_ref >= SUPPORT * H] == 0.0)
+
+
 # -- (g) compile-time specialisation -----------------------------------------------------------------
 @pytest.mark.parametrize("dimension", DIMENSIONS)
 @pytest.mark.parametrize("kernel", KERNELS)
