@@ -22,8 +22,9 @@
 #   sweep    4e6 and 2e7 particles (environment from SWEEP_ENV, e.g. "SPHWARP_LIST_LANES=4 SPHWARP_FAST_MATH=1")
 #   part     (2026-12-19) the defaults at 1e6 in float32 beside base_pkg, float64, the new code's CUDA tests,
 #            kernel_times in float32 if time is left
-#   mini     (a few minutes) the cell list's CUDA tests, bench_neighbours of HEAD and prev_pkg (the hash grid),
-#            the defaults at 1e6 in float32 (and base_pkg's) and float64, the CUDA tests of the atomics and fused passes
+#   mini     (a few minutes) the CUDA tests of the cell list and the float64 pair distance, the defaults at 1e6
+#            in float32 and float64, base_pkg's float32 and cells_pkg's float64, bench_neighbours of HEAD and
+#            prev_pkg (the hash grid), the CUDA tests of the atomics and fused passes
 #   part64   float64 at 1e6 beside base_pkg, the CUDA tests of the list, atomics and pair kernels,
 #            kernel_times in float32
 #   part2    kernel_times in float32 and float64, float64 at blocks of 128 and 192 threads, float32 at 128 with 72 registers, skins 0.05, 0.15, 0.2
@@ -60,8 +61,8 @@ bench() {
   local t; t=$(( $(left) - 20 )); (( t > cap )) && t=$cap
   (( t < 30 )) && { log "skip $name (time)"; return; }
   local script=benchmarks/bench_devices.py pp=/root/site
-  if [[ $name == base* || $name == prev* ]]; then  # prepare_baseline.sh REV [base_pkg|prev_pkg]
-    local pkg=base_pkg; [[ $name == prev* ]] && pkg=prev_pkg
+  if [[ $name == base* || $name == prev* || $name == cells* ]]; then  # prepare_baseline.sh REV [base_pkg|prev_pkg|cells_pkg]
+    local pkg=${name%%_*}_pkg
     [[ -d baseline_src/$pkg ]] || { log "skip $name (no baseline_src/$pkg)"; return; }
     script=baseline_src/$pkg/benchmarks/bench_devices.py; pp=$PWD/baseline_src/$pkg:/root/site
   fi
@@ -170,16 +171,22 @@ if [[ +$mode+ == *+part+* ]]; then  # 2026-12-19, one short session: HEAD and ba
     log "end kernel_times rc=$?"; grep -E "^\|" "$R/kernel_times_float32.log" | head -16
   fi
 fi
-if [[ +$mode+ == *+mini+* ]]; then  # a few minutes only: the cell list's CUDA tests, the defaults at 1e6 in both precisions
-  t=$(( $(left) - 200 )); (( t > 120 )) && t=120
+if [[ +$mode+ == *+mini+* ]]; then  # a few minutes: the new code's CUDA tests, the defaults at 1e6 in both precisions
+  t=$(( $(left) - 200 )); (( t > 100 )) && t=100
   if (( t > 30 )); then
-    log "start CUDA tests of the cell list (limit $t s)"
+    log "start CUDA tests of the cell list and the float64 pair distance (limit $t s)"
     timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_cells.py tests/test_neighbor_list.py \
-      -k "cuda and (cells or Cells or skip or list_matches)" > "$R/pytest_cells.log" 2>&1
+      tests/test_sph_kernel.py -k "cuda and (cells or Cells or skip or list_matches or pair_gradient)" \
+      > "$R/pytest_cells.log" 2>&1
     log "end CUDA tests rc=$?"; tail -3 "$R/pytest_cells.log"
   fi
+  B3="--sizes ${SESSION_SIZE:-1e6} --steps 10 --repeats 3"
+  bench defaults 100 -- $B3 --precisions float32
+  bench float64 100 -- $B3 --precisions float64
+  bench base_defaults 90 -- $B3 --precisions float32  # 6beb3cb: before the three untimed sessions
+  bench cells_float64 90 -- $B3 --precisions float64  # 8599578: before the float64 rsqrt
   for pkg in . baseline_src/prev_pkg; do  # the cells' sort and the list build, against the hash grid's (25301f7)
-    (( $(left) > 240 )) || break
+    (( $(left) > 100 )) || break
     tag=$([[ $pkg == . ]] && echo head || echo prev)
     [[ -d $pkg ]] || continue
     pp=/root/site; [[ $tag == prev ]] && pp=$PWD/$pkg:/root/site
@@ -188,10 +195,6 @@ if [[ +$mode+ == *+mini+* ]]; then  # a few minutes only: the cell list's CUDA t
       --size ${SESSION_SIZE:-1e6} --out "$R/neighbours_$tag.json" > "$R/neighbours_$tag.log" 2>&1
     log "end neighbours $tag rc=$?"; tail -1 "$R/neighbours_$tag.log"
   done
-  B3="--sizes ${SESSION_SIZE:-1e6} --steps 10 --repeats 3"
-  bench defaults 100 -- $B3 --precisions float32
-  bench base_defaults 90 -- $B3 --precisions float32
-  bench float64 100 -- $B3 --precisions float64
   t=$(( $(left) - 10 )); (( t > 120 )) && t=120
   if (( t > 30 )); then
     log "start CUDA tests of the atomics and the fused passes (limit $t s)"
