@@ -185,6 +185,7 @@ if [[ +$mode+ == *+mini+* ]]; then  # a few minutes: the new code's CUDA tests, 
   bench float64 100 -- $B3 --precisions float64
   bench base_defaults 90 -- $B3 --precisions float32  # 6beb3cb: before the three untimed sessions
   bench cells_float64 90 -- $B3 --precisions float64  # 8599578: before the float64 rsqrt
+  bench float64_block128 90 SPHWARP_PAIR_BLOCK_DIM=128 -- $B3 --precisions float64  # 12 warps a multiprocessor, not 8
   for pkg in . baseline_src/prev_pkg; do  # the cells' sort and the list build, against the hash grid's (25301f7)
     (( $(left) > 100 )) || break
     tag=$([[ $pkg == . ]] && echo head || echo prev)
