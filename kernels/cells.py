@@ -32,6 +32,11 @@ The build (sphwarp/neighbors.py ``CellList.build``, in order; d = dims[0] dims[1
 7. ``rank_cells`` (n threads): particle i into ``ids[start[key] + rank]``, rank = how many of its
    cell's particles have a smaller index: rising index order whatever order the atomics of step
    2 took (deterministic on a GPU, where they race).
+On the CPU, where Warp runs a launch's threads one after another in index order, step 2 adds the
+tile sums too (an atomic there costs an add) instead of step 3 reading every cell's count, and
+the slots are in index order already, so step 6 writes ``ids`` and step 7 is left out: five
+launches, 0.12 ms at 2e3 particles and 0.36 ms at 2e4 against 1.0 and 1.0-1.3 with all seven (the
+128^3-bucket table; test_cells.py checks the order against NumPy's on every device).
 Memory: 16 bytes a particle (key, slot, unsorted, ids) and 8 a cell (count, start), padded to
 whole tiles; the hash grid held 16 and 8.
 """
@@ -199,10 +204,14 @@ def build(precision: str) -> SimpleNamespace:
         count[key[wp.tid()]] = 0  # (the threads of a cell store the same 0)
 
     @wp.kernel(module=M)
-    def count_cells(need: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), cells: Cells,
+    def count_cells(need: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), cells: Cells, tile_counts: int,
                     # outputs
                     key: wp.array(dtype=wp.int32), slot: wp.array(dtype=wp.int32),
-                    count: wp.array(dtype=wp.int32), builds: wp.array(dtype=wp.int32)):
+                    count: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32),
+                    builds: wp.array(dtype=wp.int32)):
+        """Each particle's cell and its slot in the cell; with ``tile_counts`` (the CPU, where
+        threads run one after another and an atomic costs what an add does) also the tiles'
+        counts, which ``tile_sums`` would get by reading every cell's count (zeroed ``sums``)."""
         if need[0] == 0:
             return
         i = wp.tid()
@@ -211,6 +220,8 @@ def build(precision: str) -> SimpleNamespace:
         c = cell_of(cells, x[i])
         key[i] = c
         slot[i] = wp.atomic_add(count, c, 1)
+        if tile_counts != 0:
+            wp.atomic_add(sums, c // TILE, 1)
 
     @wp.kernel(module=M)
     def tile_sums(need: wp.array(dtype=wp.int32), count: wp.array(dtype=wp.int32), tiles: int, blocks: int,

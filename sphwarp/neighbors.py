@@ -77,6 +77,10 @@ class CellList:
         self.ids = wp.array(np.arange(self.n, dtype=np.int32), dtype=wp.int32, device=device)
         self.always = wp.ones(1, dtype=wp.int32, device=device)
         self.builds = zeros(1)  # builds so far (diagnostics, tests)
+        # Warp's CPU backend runs a launch's threads one after another in index order: the build
+        # then counts the tiles in the count kernel and needs no rank (kernels/cells.py). Tests
+        # set it False to run the GPU's sequence on the CPU.
+        self.in_order = wp.get_device(device).is_cpu
         cells = K.Cells()
         cells.ids = self.ids
         cells.start = self.start
@@ -110,20 +114,27 @@ class CellList:
         need = self.always if need is None else need
         if need.device.is_cpu and int(need.numpy()[0]) == 0:
             return  # (CPU launches run in order on the host: the flag is readable, no launch needed)
+        cpu = self.in_order
         wp.launch(K.clear_cells, dim=self.n, inputs=[need, self.key], outputs=[self.count], device=dev)
-        wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells],
-                  outputs=[self.key, self.slot, self.count, self.builds], device=dev)
-        wp.launch_tiled(K.tile_sums, dim=[self.blocks], inputs=[need, self.count, self.tiles, self.blocks],
-                        outputs=[self.sums], block_dim=TILE_THREADS, device=dev)
+        if cpu:  # the tiles' counts by the count kernel's adds: no pass over every cell's count (2M of them)
+            self.sums.zero_()
+        wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells, int(cpu)],
+                  outputs=[self.key, self.slot, self.count, self.sums, self.builds], device=dev)
+        if not cpu:
+            wp.launch_tiled(K.tile_sums, dim=[self.blocks], inputs=[need, self.count, self.tiles, self.blocks],
+                            outputs=[self.sums], block_dim=TILE_THREADS, device=dev)
         wp.launch_tiled(K.scan_sums, dim=[1], inputs=[need, self.sums, self.chunks], outputs=[self.offsets],
                         block_dim=TILE_THREADS, device=dev)
         wp.launch_tiled(K.tile_starts, dim=[self.blocks], inputs=[need, self.count, self.sums, self.offsets,
                                                                   self.tiles, self.blocks],
                         outputs=[self.start], block_dim=TILE_THREADS, device=dev)
+        # On the CPU the threads take their slots in index order, so the scatter is the final order
+        # already; a GPU's atomics hand the slots out in any order, which the rank puts right.
         wp.launch(K.scatter_cells, dim=self.n, inputs=[need, self.key, self.slot, self.start],
-                  outputs=[self.unsorted], device=dev)
-        wp.launch(K.rank_cells, dim=self.n, inputs=[need, self.key, self.start, self.count, self.unsorted],
-                  outputs=[self.ids], device=dev)
+                  outputs=[self.ids if cpu else self.unsorted], device=dev)
+        if not cpu:
+            wp.launch(K.rank_cells, dim=self.n, inputs=[need, self.key, self.start, self.count, self.unsorted],
+                      outputs=[self.ids], device=dev)
 
 
 class NeighborGrid:

@@ -13,6 +13,8 @@ whose build a device flag can skip.
 - A build with the flag at 0 changes nothing; repeated builds of moving points clear the counts
   of the cells left; a grid of more than TILE^2 cells (the scan's carry over chunks).
 - NaN positions fall in a bucket (no out-of-range index).
+- Both build sequences on every device: the device's own and the GPU's (on the CPU, whose
+  threads run in index order, the build takes shortcuts: ``CellList.in_order``).
 Exact comparisons throughout: the build is integer arithmetic on the same rounded products.
 """
 
@@ -48,11 +50,22 @@ def numpy_buckets(x, width, dims, np_dtype):
     return (c[:, 2] * dims[1] + c[:, 1]) * dims[0] + c[:, 0]
 
 
+def cell_list(dims, width, n, precision, device, sequence):
+    """A CellList; ``sequence`` "general" makes it build as on a GPU (tile sums by a pass over
+    the counts, a rank within the cell) whatever the device, "device" keeps the device's own
+    (on the CPU, threads in index order: tile sums in the count kernel, no rank)."""
+    cl = CellList(dims, width, n, precision, device)
+    if sequence == "general":
+        cl.in_order = False
+    return cl
+
+
+@pytest.mark.parametrize("sequence", ["device", "general"])
 @pytest.mark.parametrize("dimension", [1, 2, 3])
-def test_sorted_by_cell_like_numpy_and_the_hash_grid(rng, dimension, precision, device):
+def test_sorted_by_cell_like_numpy_and_the_hash_grid(rng, dimension, sequence, precision, device):
     T = real_types(precision)
     dims, width, n = LAYOUTS[dimension], 0.05, 700
-    cl = CellList(dims, width, n, precision, device)
+    cl = cell_list(dims, width, n, precision, device, sequence)
     for rep in range(3):  # repeated builds of moving points: each clears the counts of the last
         x = points(rng, dimension, n, width, np.dtype(T.np_dtype).type)
         xa = wp.array(x, dtype=T.vec3, device=device)
@@ -169,7 +182,8 @@ def test_query_visits_what_the_hash_grid_visits(rng, dimension, reach, precision
         assert count.sum() < 0.85 * h_count.sum(), (count.sum(), h_count.sum())
 
 
-def test_flag_off_changes_nothing_and_large_grids_scan_in_chunks(rng, precision, device):
+@pytest.mark.parametrize("sequence", ["device", "general"])
+def test_flag_off_changes_nothing_and_large_grids_scan_in_chunks(rng, sequence, precision, device):
     """need[0] = 0: a build of other positions leaves ids and starts as they were, and is not
     counted. 160 x 96 x 72 cells (more than TILE^2: the scan of the tile sums carries over two
     chunks): the ranges still equal NumPy's."""
@@ -178,7 +192,7 @@ def test_flag_off_changes_nothing_and_large_grids_scan_in_chunks(rng, precision,
     dims, width, n = (160, 96, 72), 0.01, 5000
     assert dims[0] * dims[1] * dims[2] > TILE * TILE
     x = (rng.uniform(-0.2, 1.8, (n, 3)) * np.array(dims) * width).astype(real)
-    cl = CellList(dims, width, n, precision, device)
+    cl = cell_list(dims, width, n, precision, device, sequence)
     assert cl.chunks == 2
     cl.build(wp.array(x, dtype=T.vec3, device=device))
     bucket = numpy_buckets(x, width, dims, real)
