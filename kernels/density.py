@@ -163,11 +163,17 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     FINISH = not images
 
     @wp.func(module=M)
-    def store(i: int, L: mat33, Mc: mat33, corrected: int, rho: wp.array(dtype=Real), p: SPHParams,
-              grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real), correction: wp.array(dtype=mat33)):
+    def store(i: int, L: mat33, Mc: mat33, corrected: int, rho: wp.array(dtype=Real), n_planes: int,
+              p: SPHParams, grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
+              correction: wp.array(dtype=mat33)):
+        """The row's result, where the image kernel has nothing to add (a build without it, or a run
+        of ``n_planes`` = 0, where it returns at once); else the sums, for velocity_gradient_images."""
+        finish = n_planes == 0
         if wp.static(FINISH):
+            finish = True
+        if finish:
             D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
-        else:  # the sums, for velocity_gradient_images
+        else:
             grad_v[i] = L
             correction[i] = Mc
 
@@ -231,7 +237,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
             Mc = lane_sum33(Mc, wp.static(LANES))
             if lane != 0:
                 return
-        store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
+        store(i, L, Mc, corrected, rho, planes.shape[0], p, grad_v, drho_dt, correction)
 
     @wp.kernel(module=M)
     def velocity_gradient_scan(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -263,7 +269,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                                               corrected, p)
                     L += dL
                     Mc -= dM
-        store(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
+        store(i, L, Mc, corrected, rho, planes.shape[0], p, grad_v, drho_dt, correction)
 
     @wp.kernel(module=M)
     def velocity_gradient_images(grid: Cells, nbr: wp.array2d(dtype=wp.int32),
@@ -276,7 +282,9 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                                  grad_v: wp.array(dtype=mat33), drho_dt: wp.array(dtype=Real),
                                  correction: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
         """Adds the mirror images across boundary planes to the sums the list and scan kernels
-        left, then finishes (every particle)."""
+        left, then finishes (every particle); without planes those finish and this returns at once."""
+        if planes.shape[0] == 0:
+            return
         tid = wp.tid()
         i = NL.list_particle(grid, nbr_owner, nbr_capacity, tid)
         xi = x[i]
@@ -302,13 +310,14 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
                         Mc -= dM
         D.finish_gradient(i, L, Mc, corrected, rho, p, grad_v, drho_dt, correction)
 
-    def sequence(capacity: int, pack: bool = True) -> list:
+    def sequence(capacity: int, pack: bool = True, planes: bool = True) -> list:
         """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none),
-        each with its threads per particle (launch dimension ``factor`` x n); without ``pack``
+        each with its threads per particle (launch dimension ``factor`` x n; ``planes``: whether the run
+        has boundary planes, without which the image kernel is left out); without ``pack``
         the caller has written ``packed`` (the stepper: kernels/integrate.py ``begin_step``)."""
         kernels = (([(pack_gradient, 1)] if pack else []) + [(velocity_gradient_list, LANES)]) if capacity > 0 else []
         kernels.append((velocity_gradient_scan, 1))
-        if images:
+        if images and planes:  # (without planes the image kernel would return at once)
             kernels.append((velocity_gradient_images, 1))
         return kernels
 

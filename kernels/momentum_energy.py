@@ -442,17 +442,21 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
 
     @wp.func(module=M)
     def store(i: int, a: vec3, de: Real, mu_max: Real, xs: vec3, xsph: Real, hi: Real, ci: Real, rhoi: Real,
-              material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams), p: SPHParams,
-              accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real), mu_signal: wp.array(dtype=Real),
-              dt_signal: wp.array(dtype=Real), xsph_velocity: wp.array(dtype=vec3)):
-        """Write a_i, de_i/dt and (with ``xsph`` > 0) the XSPH velocity eps xs; if no image kernel
-        follows, the CFL dt too, else |mu|_max for it."""
+              material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams), n_planes: int,
+              p: SPHParams, accel: wp.array(dtype=vec3), de_dt: wp.array(dtype=Real),
+              mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real), xsph_velocity: wp.array(dtype=vec3)):
+        """Write a_i, de_i/dt and (with ``xsph`` > 0) the XSPH velocity eps xs; if the image kernel
+        has nothing to add (a build without it, or a run of ``n_planes`` = 0, where it returns at
+        once), the CFL dt too, else |mu|_max for it."""
         accel[i] = a
         de_dt[i] = de
         if wp.static(XS):
             if xsph > Real(0.0):
                 xsph_velocity[i] = xsph * xs
+        finish = n_planes == 0
         if wp.static(FINISH):
+            finish = True
+        if finish:
             min_positive(dt_signal, E.cfl_dt(hi, ci, rhoi, mu_max, a, materials[material_id[i]].shear_modulus, p))
         else:
             mu_signal[i] = mu_max
@@ -553,8 +557,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 xs = lane_sum3(xs, wp.static(LANES))
             if lane != 0:
                 return
-        store(i, a, de, mu_max, xs, xsph, hi, ci, rhoi, material_id, materials, p, accel, de_dt, mu_signal, dt_signal,
-              xsph_velocity)
+        store(i, a, de, mu_max, xs, xsph, hi, ci, rhoi, material_id, materials, planes.shape[0], p, accel, de_dt,
+              mu_signal, dt_signal, xsph_velocity)
 
     @wp.kernel(module=M)
     def momentum_energy_scan(grid: Cells, nbr: wp.array2d(dtype=wp.int32), nbr_count: wp.array(dtype=wp.int32),
@@ -606,8 +610,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                 mu_max = wp.max(mu_max, mu)
                 if wp.static(XS):
                     xs += dxs
-        store(i, a, de, mu_max, xs, xsph, hi, ci, rhoi, material_id, materials, p, accel, de_dt, mu_signal, dt_signal,
-              xsph_velocity)
+        store(i, a, de, mu_max, xs, xsph, hi, ci, rhoi, material_id, materials, planes.shape[0], p, accel, de_dt,
+              mu_signal, dt_signal, xsph_velocity)
 
     @wp.kernel(module=M)
     def momentum_energy_images(grid: Cells, nbr: wp.array2d(dtype=wp.int32),
@@ -627,7 +631,12 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
                                mu_signal: wp.array(dtype=Real), dt_signal: wp.array(dtype=Real),
                                xsph_velocity: wp.array(dtype=vec3), packed: wp.array(dtype=vec4)):
         """Adds the mirror images across boundary planes (kernels/boundary.py) and the wall friction
-        to what the list and scan kernels wrote, then the CFL dt (every particle)."""
+        to what the list and scan kernels wrote, then the CFL dt (every particle). Without planes
+        the list and scan kernels finish (``store``) and this returns at once (the CPU's general
+        build has this kernel in every run: a pass over the particles less, 0.47 ms of a 18 ms step
+        of the 2D bullet)."""
+        if planes.shape[0] == 0:
+            return
         tid = wp.tid()
         i = NL.list_particle(grid, nbr_owner, nbr_capacity, tid)
         xi = x[i]
@@ -694,15 +703,16 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
             xsph_velocity[i] = xsph_velocity[i] + xsph * xs_img
         min_positive(dt_signal, E.cfl_dt(hi, ci, rhoi, mu_max, a, materials[material_id[i]].shear_modulus, p))
 
-    def sequence(capacity: int, pack: bool = True) -> list:
+    def sequence(capacity: int, pack: bool = True, planes: bool = True) -> list:
         """The kernels to launch, in order, for a neighbour list of ``capacity`` rows (0: none),
-        each with its threads per particle (launch dimension ``factor`` x n); without ``pack``
+        each with its threads per particle (launch dimension ``factor`` x n; ``planes``: whether the run
+        has boundary planes, without which the image kernel is left out); without ``pack``
         the caller has written ``packed`` (the stepper: kernels/particle.py, as it computes the
         stress). Where ``packed`` is not empty every kernel reads the tensors from it
         (``stress_tensors``), so it is packed also without a list."""
         kernels = ([(pack_neighbours, 1)] if pack else []) + ([(momentum_energy_list, LANES)] if capacity > 0 else [])
         kernels.append((momentum_energy_scan, 1))
-        if images:
+        if images and planes:  # (without planes the image kernel would return at once)
             kernels.append((momentum_energy_images, 1))
         return kernels
 

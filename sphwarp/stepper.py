@@ -154,7 +154,7 @@ class Stepper:
         # dimension (fewer instructions per pair); on the CPU one general build serves every
         # run, so each precision compiles once.
         cuda = wp.get_device(self.device).is_cuda
-        has_planes = model.planes.shape[0] > 0
+        self.has_planes = has_planes = model.planes.shape[0] > 0
         tuning = cuda_tuning(precision) if cuda else {}
         self.pair_block_dim = tuning.get("block_dim", 256)
         self.lanes = tuning.get("lanes", 1)  # threads per list row of the list loops (kernels/lanes.py)
@@ -287,7 +287,7 @@ class Stepper:
         """The velocity gradient (and drho/dt, B); ``packed``: begin_step has written the list
         loop's packed neighbour data (``pack_in_begin_step``)."""
         inputs = self.gradient_inputs(x, v, rho, h, out)
-        for kernel, lanes in self.k_gradient.sequence(self.grid.capacity, pack=not packed):
+        for kernel, lanes in self.k_gradient.sequence(self.grid.capacity, pack=not packed, planes=self.has_planes):
             wp.launch(kernel, dim=lanes * self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def update_particles(self, x, v, e, clock: Clock, out: State, advance: bool) -> None:
@@ -325,7 +325,8 @@ class Stepper:
 
     def eval_momentum_energy(self, x, v, rho, h, sound_speed, clock: Clock, out: State) -> None:
         inputs = self.momentum_inputs(x, v, rho, h, sound_speed, clock, out)
-        for kernel, lanes in self.k_pairs.sequence(self.grid.capacity, pack=False):  # packed: update_particles
+        # (packed: update_particles)
+        for kernel, lanes in self.k_pairs.sequence(self.grid.capacity, pack=False, planes=self.has_planes):
             wp.launch(kernel, dim=lanes * self.n, inputs=inputs, device=self.device, block_dim=self.pair_block_dim)
 
     def choose_dt(self, clock: Clock) -> None:
