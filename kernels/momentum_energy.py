@@ -633,7 +633,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         """Adds the mirror images across boundary planes (kernels/boundary.py) and the wall friction
         to what the list and scan kernels wrote, then the CFL dt (every particle). Without planes
         the list and scan kernels finish (``store``) and this returns at once (the CPU's general
-        build has this kernel in every run: a pass over the particles less, 0.47 ms of a 18 ms step
+        build has this kernel in every run: a pass over the particles less, 0.47 ms of an 11 ms step
         of the 2D bullet)."""
         if planes.shape[0] == 0:
             return
