@@ -114,13 +114,13 @@ class CellList:
         need = self.always if need is None else need
         if need.device.is_cpu and int(need.numpy()[0]) == 0:
             return  # (CPU launches run in order on the host: the flag is readable, no launch needed)
-        cpu = self.in_order
+        in_order = self.in_order
         wp.launch(K.clear_cells, dim=self.n, inputs=[need, self.key], outputs=[self.count], device=dev)
-        if cpu:  # the tiles' counts by the count kernel's adds: no pass over every cell's count (2M of them)
+        if in_order:  # the tiles' counts by the count kernel's adds: no pass over every cell's count (2M of them)
             self.sums.zero_()
-        wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells, int(cpu)],
+        wp.launch(K.count_cells, dim=self.n, inputs=[need, positions, self.cells, int(in_order)],
                   outputs=[self.key, self.slot, self.count, self.sums, self.builds], device=dev)
-        if not cpu:
+        if not in_order:
             wp.launch_tiled(K.tile_sums, dim=[self.blocks], inputs=[need, self.count, self.tiles, self.blocks],
                             outputs=[self.sums], block_dim=TILE_THREADS, device=dev)
         wp.launch_tiled(K.scan_sums, dim=[1], inputs=[need, self.sums, self.chunks], outputs=[self.offsets],
@@ -128,11 +128,11 @@ class CellList:
         wp.launch_tiled(K.tile_starts, dim=[self.blocks], inputs=[need, self.count, self.sums, self.offsets,
                                                                   self.tiles, self.blocks],
                         outputs=[self.start], block_dim=TILE_THREADS, device=dev)
-        # On the CPU the threads take their slots in index order, so the scatter is the final order
+        # Where the threads take their slots in index order (the CPU), the scatter is the final order
         # already; a GPU's atomics hand the slots out in any order, which the rank puts right.
         wp.launch(K.scatter_cells, dim=self.n, inputs=[need, self.key, self.slot, self.start],
-                  outputs=[self.ids if cpu else self.unsorted], device=dev)
-        if not cpu:
+                  outputs=[self.ids if in_order else self.unsorted], device=dev)
+        if not in_order:
             wp.launch(K.rank_cells, dim=self.n, inputs=[need, self.key, self.start, self.count, self.unsorted],
                       outputs=[self.ids], device=dev)
 

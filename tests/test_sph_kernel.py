@@ -52,14 +52,19 @@ def tabulate(r: np.ndarray, h: float, kernel: str, dimension: int, precision: st
 
 
 def tabulate_gradient(rij: np.ndarray, h: float, kernel: str, dimension: int, precision: str = "float64",
-                      device: str = "cpu", static: tuple | None = None) -> np.ndarray:
-    """grad_i W at separations rij (N, 3) through the evaluate_gradient Warp kernel, float64."""
+                      device: str = "cpu", static: tuple | None = None, pair: bool = False):
+    """grad_i W at separations rij (N, 3) through the evaluate_gradient Warp kernel, float64; with
+    ``pair``, (grad_i W, r) through the pair loops' ``pair_distance`` and ``pair_gradient`` (the
+    evaluate_pair_gradient kernel)."""
     T = real_types(precision)
     K = sph_kernel.build(precision, *(static or ()))
     ra = wp.array(np.asarray(rij, dtype=T.np_dtype), dtype=T.vec3, device=device)
     g = wp.zeros(len(rij), dtype=T.vec3, device=device)
-    wp.launch(K.evaluate_gradient, dim=len(rij), inputs=[ra, h, params(precision, kernel, dimension)],
-              outputs=[g], device=device)
+    r = wp.zeros(len(rij), dtype=T.Real, device=device)
+    wp.launch(K.evaluate_pair_gradient if pair else K.evaluate_gradient, dim=len(rij),
+              inputs=[ra, h, params(precision, kernel, dimension)], outputs=[g, r] if pair else [g], device=device)
+    if pair:
+        return g.numpy().astype(np.float64), r.numpy().astype(np.float64)
     return g.numpy().astype(np.float64)
 
 
@@ -238,20 +243,6 @@ def test_gradient_is_dwdr_along_rij(kernel, dimension, precision, device):
     assert np.all(np.einsum("ia,ia->i", grad, rij)[(r > 0) & (r < 1.98 * H)] < 0.0)  # attractive: W falls with r
 
 
-def tabulate_pair_gradient(rij: np.ndarray, h: float, kernel: str, dimension: int, precision: str,
-                           device: str = "cpu", static: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(grad_i W, r) at separations rij through the pair loops' ``pair_distance`` and
-    ``pair_gradient`` (the evaluate_pair_gradient Warp kernel), float64."""
-    T = real_types(precision)
-    K = sph_kernel.build(precision, *(static or ()))
-    ra = wp.array(np.asarray(rij, dtype=T.np_dtype), dtype=T.vec3, device=device)
-    g = wp.zeros(len(rij), dtype=T.vec3, device=device)
-    r = wp.zeros(len(rij), dtype=T.Real, device=device)
-    wp.launch(K.evaluate_pair_gradient, dim=len(rij), inputs=[ra, h, params(precision, kernel, dimension)],
-              outputs=[g, r], device=device)
-    return g.numpy().astype(np.float64), r.numpy().astype(np.float64)
-
-
 @pytest.mark.parametrize("static", [False, True], ids=["general", "specialised"])
 @pytest.mark.parametrize("dimension", DIMENSIONS)
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -263,7 +254,7 @@ def test_pair_gradient_equals_kernel_gradient(kernel, dimension, precision, stat
     # exactly 0 at r = 0 (where 1/r is inf) and beyond the support.
     st = (KERNEL_TYPES[kernel], dimension) if static else None
     rij = separations(dimension, precision)
-    grad, r = tabulate_pair_gradient(rij, H, kernel, dimension, precision, device, st)
+    grad, r = tabulate_gradient(rij, H, kernel, dimension, precision, device, st, pair=True)
     ref = tabulate_gradient(rij, H, kernel, dimension, precision, device, st)
     r_ref = np.linalg.norm(rij, axis=1)
     assert np.abs(r - r_ref).max() <= 2.0 * np.finfo(real_types(precision).np_dtype).eps * r_ref.max()
