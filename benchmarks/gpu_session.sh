@@ -28,6 +28,8 @@
 #   part64   float64 at 1e6 beside base_pkg, the CUDA tests of the list, atomics and pair kernels,
 #            kernel_times in float32
 #   part2    kernel_times in float32 and float64, float64 at blocks of 128 and 192 threads, float32 at 128 with 72 registers, skins 0.05, 0.15, 0.2
+#   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
+#            float32 at blocks of 128, 128 with 64 registers, 512; the sizes 4e6 and 1.6e7 in both precisions
 #   prof     Nsight Compute on the list kernels, PROF_ENV as the environment
 #   prof64   Nsight Compute on float64's two list loops, in detail (compute, instructions, memory)
 #   tests    the whole suite on CUDA (pytest -n 14)
@@ -226,6 +228,20 @@ if [[ +$mode+ == *+part2+* ]]; then
   bench float64_block192 100 SPHWARP_PAIR_BLOCK_DIM=192 -- $B64
   bench block128_reg72 100 SPHWARP_PAIR_BLOCK_DIM=128 SPHWARP_PAIR_MAX_REGISTERS=72 -- $B1
   bench skins 150 -- $B1 --skins 0.05,0.15,0.2
+fi
+if [[ +$mode+ == *+blocks+* ]]; then
+  B64="--sizes ${SESSION_SIZE:-1e6} --precisions float64 --steps 10 --repeats 5"
+  bench float64 100 -- $B64
+  bench float64_block256 100 SPHWARP_PAIR_BLOCK_DIM=256 -- $B64
+  bench float64_reg128 100 SPHWARP_PAIR_MAX_REGISTERS=128 -- $B64
+  bench float64_block64 100 SPHWARP_PAIR_BLOCK_DIM=64 -- $B64
+  bench float64_lanes2 100 SPHWARP_LIST_LANES=2 -- $B64
+  bench defaults 100 -- $B1
+  bench block128 100 SPHWARP_PAIR_BLOCK_DIM=128 -- $B1
+  bench block128_reg64 100 SPHWARP_PAIR_BLOCK_DIM=128 SPHWARP_PAIR_MAX_REGISTERS=64 -- $B1
+  bench block512 100 SPHWARP_PAIR_BLOCK_DIM=512 -- $B1
+  bench sizes32 150 -- --sizes 4e6,1.6e7 --precisions float32 --steps 5 --repeats 3
+  bench sizes64 150 -- --sizes 4e6,1.6e7 --precisions float64 --steps 5 --repeats 3
 fi
 if [[ $mode == *prof64* ]]; then  # float64's pair loops in detail
   t=$(( $(left) - 20 )); (( t > 400 )) && t=400

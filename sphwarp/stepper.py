@@ -94,15 +94,18 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
 #: list row, IEEE division and the compiler's register counts; 3.11 ms with 4 lanes and fast math;
 #: 2.74 with the momentum loop also capped at 80 registers (2.85 at 64); 2.69 with the gradient loop
 #: at 48 as well. float64 keeps one lane (7.87 ms against 8.48 with 4) and no caps: its values take
-#: two registers each and would spill under them; fast math changes no float64 operation.
+#: two registers each and would spill under them; fast math changes no float64 operation. float64
+#: runs the pair loops in blocks of 128 threads (H200, 2026-12-20: 5.15 ms per step against 6.06 at
+#: 256 and 5.27 at 192): at 164 registers a multiprocessor holds 12 warps, one block of 8 at 256.
 CUDA_DEFAULTS = {"lanes": 1, "fast_math": 1}
 CUDA_DEFAULTS_FLOAT32 = {"lanes": 4, "max_registers": 80, "gradient_max_registers": 48}
+CUDA_DEFAULTS_FLOAT64 = {"block_dim": 128}
 
 
 def cuda_tuning(precision: str = "float32") -> dict:
     """Launch settings of the pair loops on CUDA: ``CUDA_DEFAULTS`` (and ``CUDA_DEFAULTS_FLOAT32``),
     each overridden by its environment variable (for benchmarks/):
-    ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256), ``SPHWARP_PAIR_MAX_REGISTERS`` and
+    ``SPHWARP_PAIR_BLOCK_DIM`` (threads per block, default 256 in float32, 128 in float64), ``SPHWARP_PAIR_MAX_REGISTERS`` and
     ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
     list kernels; 0: the compiler's choice; default 80 and 48 in float32, the compiler's choice in
     float64), ``SPHWARP_LIST_LANES`` (threads per list row of both list kernels, a power of two up
@@ -111,8 +114,7 @@ def cuda_tuning(precision: str = "float32") -> dict:
     ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and the dimension at run time,
     as on the CPU; default 1, fixed at compile time)."""
     out = dict(CUDA_DEFAULTS)
-    if precision == "float32":
-        out.update(CUDA_DEFAULTS_FLOAT32)
+    out.update(CUDA_DEFAULTS_FLOAT32 if precision == "float32" else CUDA_DEFAULTS_FLOAT64)
     switches = ("fast_math", "static_kernel")
     caps = ("max_registers", "gradient_max_registers")
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),

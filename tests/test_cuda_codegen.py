@@ -134,7 +134,8 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     # the defaults timed on the H100 (benchmarks/RESULTS.md, "The CUDA defaults")
     assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80,
                                                        "gradient_max_registers": 48}
-    assert cuda_tuning("float64") == {"lanes": 1, "fast_math": 1}  # no caps: doubles take two registers
+    # no caps (doubles take two registers); blocks of 128: 12 warps a multiprocessor at 164 registers
+    assert cuda_tuning("float64") == {"lanes": 1, "fast_math": 1, "block_dim": 128}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
@@ -145,6 +146,9 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
                              "gradient_max_registers": 64}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "2")
     assert cuda_tuning("float64")["lanes"] == 2
+    monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "256")
+    assert cuda_tuning("float64")["block_dim"] == 256  # the environment overrides float64's default
+    monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_MAX_REGISTERS", "-8")
     with pytest.raises(ValueError, match="SPHWARP_PAIR_MAX_REGISTERS='-8': must be positive"):
