@@ -28,6 +28,10 @@
 #   part64   float64 at 1e6 beside base_pkg, the CUDA tests of the list, atomics and pair kernels,
 #            kernel_times in float32
 #   part2    kernel_times in float32 and float64, float64 at blocks of 128 and 192 threads, float32 at 128 with 72 registers, skins 0.05, 0.15, 0.2
+#   list     (2026-12-20, about 2 minutes) the CUDA tests of the list, bench_neighbours of HEAD and head_pkg
+#            (074372a: the list build's division), the defaults at 1e6 in both precisions, 40-step repeats
+#   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
+#            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
 #            float32 at blocks of 128, 128 with 64 registers, 512; the sizes 4e6 and 1.6e7 in both precisions
 #   prof     Nsight Compute on the list kernels, PROF_ENV as the environment
@@ -63,7 +67,7 @@ bench() {
   local t; t=$(( $(left) - 20 )); (( t > cap )) && t=$cap
   (( t < 30 )) && { log "skip $name (time)"; return; }
   local script=benchmarks/bench_devices.py pp=/root/site
-  if [[ $name == base* || $name == prev* || $name == cells* ]]; then  # prepare_baseline.sh REV [base_pkg|prev_pkg|cells_pkg]
+  if [[ $name == base* || $name == prev* || $name == cells* || $name == head* ]]; then  # prepare_baseline.sh REV [base_pkg|prev_pkg|cells_pkg|head_pkg]
     local pkg=${name%%_*}_pkg
     [[ -d baseline_src/$pkg ]] || { log "skip $name (no baseline_src/$pkg)"; return; }
     script=baseline_src/$pkg/benchmarks/bench_devices.py; pp=$PWD/baseline_src/$pkg:/root/site
@@ -228,6 +232,34 @@ if [[ +$mode+ == *+part2+* ]]; then
   bench float64_block192 100 SPHWARP_PAIR_BLOCK_DIM=192 -- $B64
   bench block128_reg72 100 SPHWARP_PAIR_BLOCK_DIM=128 SPHWARP_PAIR_MAX_REGISTERS=72 -- $B1
   bench skins 150 -- $B1 --skins 0.05,0.15,0.2
+fi
+if [[ +$mode+ == *+list+* ]]; then
+  log "start CUDA tests of the list"
+  timeout 100 python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_neighbor_list.py -k cuda > "$R/pytest_list.log" 2>&1
+  log "end CUDA tests rc=$?"; tail -2 "$R/pytest_list.log"
+  for pkg in . baseline_src/head_pkg . baseline_src/head_pkg; do
+    (( $(left) > 80 )) || break
+    [[ -d $pkg ]] || continue
+    tag=$([[ $pkg == . ]] && echo new || echo old); pp=/root/site; [[ $tag == old ]] && pp=$PWD/$pkg:/root/site
+    log "start neighbours $tag"
+    PYTHONPATH=$pp timeout 60 python3 $pkg/benchmarks/bench_neighbours.py --device ${SESSION_DEVICE:-cuda:0} \
+      --size ${SESSION_SIZE:-1e6} --repeats 7 > "$R/neighbours_$tag.log" 2>&1
+    log "end neighbours $tag rc=$?"; tail -1 "$R/neighbours_$tag.log"
+  done
+  B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
+  bench defaults40 80 -- $B40 --precisions float32
+  bench float64_40 80 -- $B40 --precisions float64
+  bench head_defaults40 80 -- $B40 --precisions float32
+fi
+if [[ +$mode+ == *+proflist+* ]]; then
+  t=$(( $(left) - 20 )); (( t > 150 )) && t=150
+  log "start ncu of the list build"
+  timeout $t ncu --clock-control none -k regex:"build_neighbor_list" --launch-skip 2 --launch-count 1 \
+    --section SpeedOfLight --section MemoryWorkloadAnalysis --section MemoryWorkloadAnalysis_Tables \
+    --section Occupancy --section LaunchStats --section WarpStateStats --section SourceCounters \
+    --section ComputeWorkloadAnalysis --section InstructionStats \
+    python3 benchmarks/bench_neighbours.py --device cuda:0 --size ${SESSION_SIZE:-1e6} --repeats 2 > "$R/ncu_list.txt" 2>&1
+  log "end ncu rc=$?"; grep -E "Duration|Achieved Occupancy|Registers Per|Memory Throughput|Compute \(SM\)|Stall|L1/TEX Hit|L2 Hit|Warp Cycles Per Issued" "$R/ncu_list.txt" | head -30
 fi
 if [[ +$mode+ == *+blocks+* ]]; then
   B64="--sizes ${SESSION_SIZE:-1e6} --precisions float64 --steps 10 --repeats 5"

@@ -132,6 +132,15 @@ def build(precision: str) -> SimpleNamespace:
         xi = x[i]
         hi = h[i]
         capacity = nbr.shape[0] * lanes
+        # Entry e of the row lies at nbr[e // lanes, lanes tid + e % lanes]; lanes is a power of two
+        # (kernels/lanes.py), so by a shift and a mask: a division by a run-time integer is some
+        # twenty integer instructions, and the store of a found pair ran at nearly every candidate
+        # of a warp (Nsight Compute, H200, 1e6 particles: 61,000 instructions a warp, ALU busiest).
+        shift = int(0)
+        while (1 << shift) < lanes:
+            shift += 1
+        mask = lanes - 1
+        column = lanes * tid
         c = int(0)
         radius = Real(SUPPORT) * h_max[0] + skin
         # The query yields every point of the 3^d cells, most of them out of reach: a test on the
@@ -154,7 +163,7 @@ def build(precision: str) -> SimpleNamespace:
                             e = c - c_skin
                             if skin_only:
                                 e = capacity - 1 - c_skin
-                            nbr[e // lanes, lanes * tid + e % lanes] = j
+                            nbr[e >> shift, column + (e & mask)] = j
                         if skin_only:
                             c_skin += 1
                         c += 1
@@ -164,7 +173,7 @@ def build(precision: str) -> SimpleNamespace:
                 src = capacity - c_skin + m
                 dst = first + m  # dst <= src: moved in rising order, no entry is overwritten unread
                 if dst != src:
-                    nbr[dst // lanes, lanes * tid + dst % lanes] = nbr[src // lanes, lanes * tid + src % lanes]
+                    nbr[dst >> shift, column + (dst & mask)] = nbr[src >> shift, column + (src & mask)]
         count[tid] = c
         owner[tid] = i
         x_ref[i] = xi

@@ -94,12 +94,14 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
 #: list row, IEEE division and the compiler's register counts; 3.11 ms with 4 lanes and fast math;
 #: 2.74 with the momentum loop also capped at 80 registers (2.85 at 64); 2.69 with the gradient loop
 #: at 48 as well. float64 keeps one lane (7.87 ms against 8.48 with 4) and no caps: its values take
-#: two registers each and would spill under them; fast math changes no float64 operation. float64
-#: runs the pair loops in blocks of 128 threads (H200, 2026-12-20: 5.15 ms per step against 6.06 at
-#: 256 and 5.27 at 192): at 164 registers a multiprocessor holds 12 warps, one block of 8 at 256.
+#: two registers each and would spill under them; fast math changes no float64 operation. On the
+#: H200 (2026-12-20, benchmarks/RESULTS.md) float64 runs the pair loops in blocks of 128 threads
+#: with 2 lanes a row: 4.92 ms per step at 1e6, against 5.17 with one lane and 6.06 at 256 threads
+#: (at 164 registers a multiprocessor holds 12 warps: three blocks of 4, one of 8), 5.27 at 192,
+#: 5.19 at 64, 4.96 with 4 lanes; a cap of 128 registers (16 warps) spills: 6.02.
 CUDA_DEFAULTS = {"lanes": 1, "fast_math": 1}
 CUDA_DEFAULTS_FLOAT32 = {"lanes": 4, "max_registers": 80, "gradient_max_registers": 48}
-CUDA_DEFAULTS_FLOAT64 = {"block_dim": 128}
+CUDA_DEFAULTS_FLOAT64 = {"lanes": 2, "block_dim": 128}
 
 
 def cuda_tuning(precision: str = "float32") -> dict:
@@ -109,7 +111,7 @@ def cuda_tuning(precision: str = "float32") -> dict:
     ``SPHWARP_GRADIENT_MAX_REGISTERS`` (registers per thread of the momentum and velocity-gradient
     list kernels; 0: the compiler's choice; default 80 and 48 in float32, the compiler's choice in
     float64), ``SPHWARP_LIST_LANES`` (threads per list row of both list kernels, a power of two up
-    to 32, kernels/lanes.py; default 4 in float32, 1 in float64), ``SPHWARP_FAST_MATH`` (1: the pair kernels
+    to 32, kernels/lanes.py; default 4 in float32, 2 in float64), ``SPHWARP_FAST_MATH`` (1: the pair kernels
     compiled with approximate float32 division and square root, 2 ulps instead of 0.5; default 1),
     ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and the dimension at run time,
     as on the CPU; default 1, fixed at compile time)."""

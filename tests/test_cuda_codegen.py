@@ -135,7 +135,7 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80,
                                                        "gradient_max_registers": 48}
     # no caps (doubles take two registers); blocks of 128: 12 warps a multiprocessor at 164 registers
-    assert cuda_tuning("float64") == {"lanes": 1, "fast_math": 1, "block_dim": 128}
+    assert cuda_tuning("float64") == {"lanes": 2, "fast_math": 1, "block_dim": 128}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
