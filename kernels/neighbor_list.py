@@ -62,6 +62,16 @@ from .types import module_name, real_types
 #: Slots of the ``motion`` reduction (``list_stale``): displacement box min (3) and max (3), the
 #: largest h growth term, the per-particle bound's flag.
 MOTION = 8
+#: ``store_entry(a, row, col, value)``: a[row, col] = value for a 2D int32 array whose rows are
+#: contiguous (the list). Warp's own indexing checks each index for a negative value (Python's
+#: wrap-around) and multiplies each by a 64-bit stride: about 25 SASS instructions for a store
+#: into the list, on the path a warp takes at nearly every candidate of the build (Nsight Compute,
+#: benchmarks/RESULTS.md). row, col >= 0 here.
+_STORE = """
+    char* p = reinterpret_cast<char*>(a.data) + (size_t)row * (size_t)a.strides[0];
+    reinterpret_cast<int*>(p)[col] = value;
+    return value;
+"""
 #: The empty box's bounds (representable in float32).
 BIG = 1.0e30
 #: ``list_stale_warps``: particles per thread (strided by the thread count, so a warp's loads of
@@ -90,6 +100,10 @@ def build(precision: str) -> SimpleNamespace:
     CL = cells.build(precision)
     Cells = CL.Cells
     SUPPORT = sph_kernel.SUPPORT
+
+    @wp.func_native(_STORE)
+    def store_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int, value: int) -> int:
+        ...
 
     @wp.func(module=M)
     def listed(count: wp.array(dtype=wp.int32), capacity: int, tid: int) -> int:
@@ -163,7 +177,7 @@ def build(precision: str) -> SimpleNamespace:
                             e = c - c_skin
                             if skin_only:
                                 e = capacity - 1 - c_skin
-                            nbr[e >> shift, column + (e & mask)] = j
+                            store_entry(nbr, e >> shift, column + (e & mask), j)
                         if skin_only:
                             c_skin += 1
                         c += 1
