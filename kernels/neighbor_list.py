@@ -72,6 +72,12 @@ _STORE = """
     reinterpret_cast<int*>(p)[col] = value;
     return value;
 """
+#: ``load(a, k)``: a[k] of a contiguous 1D array, k >= 0, without Warp's negative-index check and
+#: byte-stride product (about 8 SASS instructions a load): the build's walk reads the cell list's
+#: ids and the candidates' positions at every candidate.
+_LOAD = """
+    return a.data[k];
+"""
 #: The empty box's bounds (representable in float32).
 BIG = 1.0e30
 #: ``list_stale_warps``: particles per thread (strided by the thread count, so a warp's loads of
@@ -103,6 +109,18 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.func_native(_STORE)
     def store_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int, value: int) -> int:
+        ...
+
+    @wp.func_native(_LOAD)
+    def load_index(a: wp.array(dtype=wp.int32), k: int) -> int:
+        ...
+
+    @wp.func_native(_LOAD)
+    def load_real(a: wp.array(dtype=Real), k: int) -> Real:
+        ...
+
+    @wp.func_native(_LOAD)
+    def load_vec3(a: wp.array(dtype=vec3), k: int) -> vec3:
         ...
 
     @wp.func(module=M)
@@ -166,10 +184,11 @@ def build(precision: str) -> SimpleNamespace:
         while CL.box_more(qc, qlo, qhi):
             qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, radius)
             while qk < qe:
-                j, qk = CL.take(grid, qk)
-                d = xi - x[j]
+                j = load_index(grid.ids, qk)  # (CL.take, by the native load)
+                qk += 1
+                d = xi - load_vec3(x, j)
                 if wp.dot(d, d) < reach2 and j != i:
-                    hij = Real(0.5) * (hi + h[j])  # the same expressions as the pair loops' tests
+                    hij = Real(0.5) * (hi + load_real(h, j))  # the same expressions as the pair loops' tests
                     r = wp.length(d)
                     if r < Real(SUPPORT) * hij + skin and r > Real(0.0):
                         skin_only = support_first != 0 and r >= Real(SUPPORT) * hij

@@ -266,7 +266,10 @@ class NeighborGrid:
             self.rebuild.zero_()
 
     def _launch_build(self, positions: wp.array, h: wp.array, h_max: wp.array) -> None:
-        """The list build (kernels/neighbor_list.py), which runs if ``rebuild`` is set."""
+        """The list build (kernels/neighbor_list.py), which runs if ``rebuild`` is set. Its walk
+        reads positions and h by native loads, which take the arrays as contiguous."""
+        if not (positions.is_contiguous and h.is_contiguous):
+            raise ValueError("the neighbour list needs contiguous position and h arrays")
         wp.launch(self.kernels.build_neighbor_list, dim=self.n,
                   inputs=[self.cells, positions, h, h_max, self._real(self.skin), self.rebuild, self.lanes,
                           int(self.support_first)],

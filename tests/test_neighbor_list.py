@@ -78,6 +78,23 @@ def test_list_matches_all_pairs(rng, dimension, precision, device):
                 assert raw[c // 4, 4 * tid + c % 4] == nbr[c, tid]
 
 
+def test_list_build_needs_contiguous_arrays(rng):
+    """The build's walk reads positions and h by native loads (kernels/neighbor_list.py ``load``),
+    which index the data as contiguous: a strided view is refused with a message, not misread."""
+    x, h = random_system(rng, 3)
+    n = len(x)
+    g = NeighborGrid(3, 2.0 * h.max(), 8, n, "float32", "cpu", list_capacity=n)
+    xa = wp.array(x.astype(np.float32), dtype=wp.vec3, device="cpu")
+    wide = wp.array(np.repeat(h, 2).astype(np.float32), dtype=wp.float32, device="cpu")
+    strided = wide[::2]
+    assert not strided.is_contiguous and strided.shape == (n,)
+    hmax = wp.array([h.max()], dtype=wp.float32, device="cpu")
+    g.build(xa)
+    with pytest.raises(ValueError, match="contiguous"):
+        g.build_list(xa, strided, hmax)
+    g.build_list(xa, wp.array(h.astype(np.float32), dtype=wp.float32, device="cpu"), hmax)  # the same, contiguous
+
+
 def particle_order(g: NeighborGrid, n: int, device) -> np.ndarray:
     """The cells' point ids in order (kernels/cells.py ``point_id``): the particle each list
     column belongs to."""
