@@ -420,7 +420,7 @@ def test_cells_skip_inside_cuda_graphs(monkeypatch):
 
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
-@pytest.mark.parametrize("lanes", [4, 8])
+@pytest.mark.parametrize("lanes", [2, 4, 8])  # 2: float64's default since 2026-12-20
 def test_run_with_lanes_per_row_matches_one_lane(monkeypatch, lanes):
     """SPHWARP_LIST_LANES (kernels/lanes.py) on CUDA: the colliding blocks on their wall (list
     kernels and mirror images) in float64, 40 steps in CUDA graphs, with ``lanes`` threads per
