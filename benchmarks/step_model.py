@@ -49,7 +49,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 #: H100 SXM5 80 GB: HBM3 bandwidth (B/s), non-tensor FP32 and FP64 peaks (flop/s), from NVIDIA's
 #: H100 datasheet; the launch cost of a kernel node in a CUDA graph (s), a typical measured value.
-CARDS = {"H100 SXM": {"bandwidth": 3.35e12, "float32": 66.9e12, "float64": 33.5e12, "launch": 1.5e-6}}
+#: H200 SXM 141 GB: the same GH100 multiprocessors and clocks (the same peaks), HBM3e at 4.8 TB/s
+#: (NVIDIA's H200 datasheet).
+CARDS = {"H100 SXM": {"bandwidth": 3.35e12, "float32": 66.9e12, "float64": 33.5e12, "launch": 1.5e-6},
+         "H200 SXM": {"bandwidth": 4.8e12, "float32": 66.9e12, "float64": 33.5e12, "launch": 1.5e-6}}
 
 FLOPS = {"add": 1, "sub": 1, "mul": 1, "fma": 2}
 SPECIAL = ("sqrt", "rsqrt", "rcp", "div", "ex2", "lg2", "sin", "cos")
