@@ -29,7 +29,8 @@
 #            kernel_times in float32
 #   part2    kernel_times in float32 and float64, float64 at blocks of 128 and 192 threads, float32 at 128 with 72 registers, skins 0.05, 0.15, 0.2
 #   list     (2026-12-20, about 2 minutes) the CUDA tests of the list, bench_neighbours of HEAD and head_pkg
-#            (074372a: the list build's division), the defaults at 1e6 in both precisions, 40-step repeats
+#            (074372a: the list build's division), the defaults at 1e6 in both precisions, 40-step repeats,
+#            float32 with SPHWARP_ROW_WEIGHT=1
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -250,6 +251,7 @@ if [[ +$mode+ == *+list+* ]]; then
   bench defaults40 80 -- $B40 --precisions float32
   bench float64_40 80 -- $B40 --precisions float64
   bench head_defaults40 80 -- $B40 --precisions float32
+  bench row_weight40 80 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150

@@ -196,7 +196,8 @@ PACKED_ROW = {True: 7, False: 6}
 @functools.cache
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True, xsph: bool = True,
                  max_registers: int | None = None, lanes: int = 1, fast_math: bool = False,
-                 kernel_type: int | None = None, dimension: int | None = None) -> SimpleNamespace:
+                 kernel_type: int | None = None, dimension: int | None = None,
+                 row_weight: bool | None = None) -> SimpleNamespace:
     """The momentum-energy pair loop as kernels with one signature, launched in order
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
@@ -230,7 +231,9 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     ``fast_math`` compiles the module for CUDA with approximate float32 division, square root and
     transcendentals (a few ulps; the CPU build is unaffected). ``kernel_type`` and ``dimension``
     (both or neither) fix the SPH kernel at compile time (kernels/sph_kernel.py; the SPHParams
-    fields are then ignored by the pair arithmetic)."""
+    fields are then ignored by the pair arithmetic). ``row_weight`` (default: float64 only) takes
+    the artificial stress's 1/W(s) of a pair from the row's particle where the pair's h and spacing
+    are its own (``pair_contribution``)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec4 = wp.types.vector(4, Real)
@@ -248,12 +251,14 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     M = (f"{module_name('momentum_energy', precision)}.a{int(art)}h{int(hourglass)}i{int(images)}x{int(xsph)}"
          f"r{max_registers or 0}"
          + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else "")
-         + ("" if kernel_type is None else f"k{kernel_type}d{dimension}"))
+         + ("" if kernel_type is None else f"k{kernel_type}d{dimension}")
+         + ("" if row_weight is None else f"w{int(row_weight)}"))
     if fast_math:  # CUDA: approximate division, square root and transcendentals (NVRTC --use_fast_math)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
     ART, HG, FINISH, XS = bool(art), bool(hourglass), not images, bool(xsph)
     SHORTCUT_H = precision == "float64"
+    ROW_WEIGHT = SHORTCUT_H if row_weight is None else bool(row_weight)
     ROW = PACKED_ROW[ART]
 
     @wp.func(module=M)
@@ -325,8 +330,10 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         m_j / rhobar_ij (v_j - v_i) W_ij (zero without ``xsph``; both loops).
         float64: ``inv_hi`` = 1/h_i and ``wi`` = 1/f(s_i/h_i) (``row_constants``) stand in for the
         pair's where the pair's h and spacing are particle i's (the same bits, two divisions and a
-        kernel evaluation less); float32 computes them (with fast math a reciprocal is one
-        instruction, and the tests cost more than they save: 231 SASS instructions a neighbour against 225)."""
+        kernel evaluation less); float32 computes them unless ``row_weight`` (with fast math a
+        reciprocal is one instruction; the test of ``wi`` makes the momentum loop 232 SASS
+        instructions a neighbour against 225, of which 18, the kernel evaluation, are skipped
+        where the pair's h and spacing are the row's: 214 executed; not yet timed on a GPU)."""
         # (read by pair_terms only with use_art_stress)
         sp_ij = Real(0.5) * (spi + spj)
         of_ij = Real(0.5) * (ofi + ofj)
@@ -334,7 +341,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         inv_ws = Real(0.0)
         if wp.static(ART):
             if use_art_stress != 0:
-                if wp.static(SHORTCUT_H):
+                if wp.static(ROW_WEIGHT):
                     inv_ws = wi
                     if sp_ij != spi or hij != hi:
                         inv_ws = pair_weight(sp_ij, inv_h, p)

@@ -114,14 +114,18 @@ def cuda_tuning(precision: str = "float32") -> dict:
     to 32, kernels/lanes.py; default 4 in float32, 2 in float64), ``SPHWARP_FAST_MATH`` (1: the pair kernels
     compiled with approximate float32 division and square root, 2 ulps instead of 0.5; default 1),
     ``SPHWARP_STATIC_KERNEL`` (0: the pair loops read the SPH kernel and the dimension at run time,
-    as on the CPU; default 1, fixed at compile time)."""
+    as on the CPU; default 1, fixed at compile time), ``SPHWARP_ROW_WEIGHT`` (1: the momentum loop
+    takes the artificial stress's 1/W(s) from the row where a pair's h and spacing are the row's,
+    0: computes it for every pair; default 1 in float64, 0 in float32: kernels/momentum_energy.py
+    ``pair_kernels``)."""
     out = dict(CUDA_DEFAULTS)
     out.update(CUDA_DEFAULTS_FLOAT32 if precision == "float32" else CUDA_DEFAULTS_FLOAT64)
-    switches = ("fast_math", "static_kernel")
+    switches = ("fast_math", "static_kernel", "row_weight")
     caps = ("max_registers", "gradient_max_registers")
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
                       ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES"),
-                      ("fast_math", "SPHWARP_FAST_MATH"), ("static_kernel", "SPHWARP_STATIC_KERNEL")):
+                      ("fast_math", "SPHWARP_FAST_MATH"), ("static_kernel", "SPHWARP_STATIC_KERNEL"),
+                      ("row_weight", "SPHWARP_ROW_WEIGHT")):
         value = os.environ.get(name, "").strip()
         if value:
             try:
@@ -170,7 +174,8 @@ class Stepper:
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, xsph=config.xsph > 0.0 or not cuda,
             max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=fast_math, **static)
+            fast_math=fast_math, row_weight=None if "row_weight" not in tuning else bool(tuning["row_weight"]),
+            **static)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
                                                            lanes=self.lanes, fast_math=fast_math, **static)

@@ -129,7 +129,7 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     from sphwarp.stepper import cuda_tuning
 
     for name in ("SPHWARP_PAIR_BLOCK_DIM", "SPHWARP_PAIR_MAX_REGISTERS", "SPHWARP_GRADIENT_MAX_REGISTERS",
-                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL"):
+                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL", "SPHWARP_ROW_WEIGHT"):
         monkeypatch.delenv(name, raising=False)
     # the defaults timed on the H100 (benchmarks/RESULTS.md, "The CUDA defaults")
     assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80,
@@ -146,6 +146,11 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
                              "gradient_max_registers": 64}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "2")
     assert cuda_tuning("float64")["lanes"] == 2
+    monkeypatch.setenv("SPHWARP_ROW_WEIGHT", "1")  # a switch: 0 is kept (not "the compiler's choice")
+    assert cuda_tuning()["row_weight"] == 1
+    monkeypatch.setenv("SPHWARP_ROW_WEIGHT", "0")
+    assert cuda_tuning("float64")["row_weight"] == 0
+    monkeypatch.delenv("SPHWARP_ROW_WEIGHT")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "256")
     assert cuda_tuning("float64")["block_dim"] == 256  # the environment overrides float64's default
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")

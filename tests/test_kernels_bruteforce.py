@@ -788,12 +788,15 @@ SPECIALISED = [dict(art=False, hourglass=False, images=False, xsph=False),
                dict(art=False, hourglass=True, images=True, xsph=False, static=True),
                dict(art=True, hourglass=False, images=False, xsph=False, lanes=4, static=True),
                dict(art=True, hourglass=False, images=True, xsph=True, lanes=4, static=True),
-               dict(art=True, hourglass=True, images=True, xsph=True, lanes=8)]
+               dict(art=True, hourglass=True, images=True, xsph=True, lanes=8),
+               # the artificial stress's 1/W(s) from the row (float64's default) or per pair
+               dict(art=True, hourglass=False, images=False, xsph=False, static=True, row_weight=True),
+               dict(art=True, hourglass=False, images=False, xsph=False, static=True, row_weight=False)]
 
 
 @pytest.mark.parametrize("spec", SPECIALISED, ids=["plain", "art-static", "hourglass-images-static",
                                                    "art-lanes4-static", "art-images-xsph-lanes4-static",
-                                                   "general-lanes8"])
+                                                   "general-lanes8", "art-row-weight", "art-pair-weight"])
 def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precision, device, neighbors, spec, launch):
     """The stepper's CUDA builds (kernels/momentum_energy.py ``pair_kernels`` and kernels/density.py
     ``gradient_kernels`` without the code of absent terms, and with several threads per list row:
@@ -810,6 +813,8 @@ def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precis
         static = dict(kernel_type=KERNEL_TYPES["cubic_spline"], dimension=dimension)
         spec.update(static)
     s = System(rng, dimension, precision, device)
+    if "row_weight" in spec:  # half the particles share h: their pairs take the row's 1/W(s), the others compute it
+        s.set(h=np.where(np.arange(s.n) % 2 == 0, 1.3 * DX, s.h))
     sigma = s.stress().astype(s.T.np_dtype).astype(np.float64)
     correction = np.tile(np.eye(3), (s.n, 1, 1)) + 0.1 * rng.normal(size=(s.n, 3, 3))
     kw = dict(neighbors=neighbors, correction=correction)
@@ -833,7 +838,7 @@ def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precis
         assert_close(out_special["xsph_velocity"], out_general["xsph_velocity"], precision, "XSPH velocity")
     assert special[2] == pytest.approx(general[2], rel=TOL[precision], abs=0.0)
     grad = dict(neighbors=neighbors, corrected=1, planes=kw.get("planes"))
-    grad_spec = {"images": spec["images"], "lanes": spec.get("lanes", 1), **static}
+    grad_spec = {"images": spec["images"], "lanes": spec.get("lanes", 1), **static}  # (no row_weight there)
     for what, a, b in zip(("grad v", "drho/dt"), run_velocity_gradient(s, launch, specialise=grad_spec, **grad),
                           run_velocity_gradient(s, launch, **grad)):
         assert_close(a, b, precision, what)

@@ -447,7 +447,8 @@ def test_run_with_lanes_per_row_matches_one_lane(monkeypatch, lanes):
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
 @pytest.mark.parametrize("precision, variable, tol", [("float64", "SPHWARP_STATIC_KERNEL", 1e-12),
-                                                     ("float32", "SPHWARP_FAST_MATH", 1e-4)])
+                                                     ("float32", "SPHWARP_FAST_MATH", 1e-4),
+                                                     ("float32", "SPHWARP_ROW_WEIGHT", 0.0)])
 def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol):
     """The CUDA build options of the pair loops (sphwarp/stepper.py ``cuda_tuning``) on the colliding
     blocks on their wall, 40 steps in CUDA graphs, against the build without the option:
@@ -457,7 +458,10 @@ def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol):
     - SPHWARP_FAST_MATH (approximate float32 division, reciprocal and square root, 2 ulps each
       instead of 0.5) in float32: within 1e-4 of each field's largest magnitude after 40 steps,
       about 1,700 float32 ulps (eps = 6e-8): room for a few-ulp change per operation grown by a
-      collision over 40 steps, and far below any physical difference (a wrong term is O(1))."""
+      collision over 40 steps, and far below any physical difference (a wrong term is O(1));
+    - SPHWARP_ROW_WEIGHT (the artificial stress's 1/W(s) from the row where a pair's h and spacing
+      are the row's; kernels/momentum_energy.py) in float32: the same bits (the blocks have one
+      spacing and one h, and artificial stress)."""
     import tomllib
 
     data = tomllib.loads(COLLIDE)
