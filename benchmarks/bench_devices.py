@@ -5,7 +5,9 @@
 
 For every (device, precision, size): particles, neighbours per particle, ms per step (median of
 ``--repeats`` timed runs of ``--steps`` steps each, after a warm-up that compiles the kernels and
-captures the CUDA graph), particle-steps per second, a per-stage breakdown (one extra pass with
+captures the CUDA graph; and the mean over all the timed steps, which counts the Verlet list's
+builds at their rate: a median of short repeats has a build in some repeats and not in others
+and lands on either), particle-steps per second, a per-stage breakdown (one extra pass with
 a device synchronisation around every stage, graphs off), peak device memory and bytes per
 particle. A particle-step is one particle advanced by one full step (every rate evaluation the
 integrator needs: one, for the kick-drift-kick scheme). Prints a markdown table, writes JSON.
@@ -155,6 +157,7 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
         wp.synchronize_device(device)
         times.append((time.perf_counter() - t0) / steps)
     ms = 1e3 * statistics.median(times)
+    ms_mean = 1e3 * statistics.fmean(times)  # every timed step once (equal repeats)
     list_rebuilds = None
     if search == "list":  # list builds per step (when the skin is used up)
         list_rebuilds = (sim.stepper.grid.list_builds() - builds0) / (repeats * steps)
@@ -167,6 +170,7 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
     return {"device": device, "device_name": d.name, "precision": precision, "particles": n,
             "neighbours": neighbours_per_particle(sim), "ms_per_step": ms,
             "ms_per_step_all": [1e3 * t for t in times], "particle_steps_per_s": n / (ms / 1e3),
+            "ms_per_step_mean": ms_mean, "particle_steps_per_s_mean": n / (ms_mean / 1e3),
             "stages_ms": stages, "peak_device_bytes": mem, "bytes_per_particle": (mem / n) if mem else None,
             "finite": bool(np.isfinite(diag["total_energy"])), "steps": steps, "repeats": repeats,
             "search": search, "cell_fraction": cell_fraction, "skin": skin if search == "list" else 0.0,
@@ -176,8 +180,8 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
 
 def table(rows: list[dict]) -> str:
     stage_names = ["neighbour grid", "density", "EOS + stress + damage", "momentum-energy", "integrate"]
-    head = ["device", "precision", "search", "particles", "nbrs", "ms/step", "particle-steps/s", *stage_names,
-            "B/particle"]
+    head = ["device", "precision", "search", "particles", "nbrs", "ms/step", "particle-steps/s", "mean ms/step",
+            *stage_names, "B/particle"]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         st = r["stages_ms"]
@@ -186,6 +190,7 @@ def table(rows: list[dict]) -> str:
         search += f" (skin {r['skin']:g})" if r.get("skin") else ""
         out.append("| " + " | ".join([r["device_name"], r["precision"], search, f"{r['particles']:,}", f"{r['neighbours']:.0f}",
                                       f"{r['ms_per_step']:.3f}", f"{r['particle_steps_per_s']:.3g}",
+                                      f"{r['ms_per_step_mean']:.3f}" if "ms_per_step_mean" in r else "-",
                                       *[f"{st.get(s, 0.0):.3f}" for s in stage_names], bpp]) + " |")
     return "\n".join(out)
 

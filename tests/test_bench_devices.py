@@ -1,0 +1,28 @@
+"""benchmarks/bench_devices.py: the timed steps' median and mean, and the table, on one small CPU run."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_devices  # noqa: E402
+
+
+def test_median_and_mean_of_the_timed_steps():
+    """The median (of repeats) and the mean (of every timed step) come from the same timings: with a
+    list build in some repeats and not in others they differ, and the mean is the repeats' mean.
+    The table prints both, and a row of an older JSON (no mean) prints a dash."""
+    row = bench_devices.run_one("cpu", "float32", 2e3, steps=2, repeats=3, skin=0.1)
+    times = np.array(row["ms_per_step_all"])
+    assert len(times) == 3 and row["ms_per_step"] == pytest.approx(np.median(times))
+    assert row["ms_per_step_mean"] == pytest.approx(times.mean())
+    assert row["particle_steps_per_s_mean"] == pytest.approx(row["particles"] / (row["ms_per_step_mean"] / 1e3))
+    assert row["finite"]
+    lines = bench_devices.table([row, {k: v for k, v in row.items() if k != "ms_per_step_mean"}]).splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    cells = [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+    assert all(len(c) == len(head) for c in cells)
+    k = head.index("mean ms/step")
+    assert float(cells[0][k]) == pytest.approx(row["ms_per_step_mean"], abs=1e-3) and cells[1][k] == "-"
