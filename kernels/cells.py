@@ -64,6 +64,14 @@ def padded(count: int) -> int:
     return -(-int(count) // TILE) * TILE
 
 
+#: ids[k] of the cells' own contiguous ``ids``, k >= 0, without Warp's negative-index check and byte-stride
+#: product (about 8 SASS instructions a load): every query reads it at every candidate (the list
+#: build's walk was bound by such integer work: benchmarks/RESULTS.md, "On an H200 at last").
+_LOAD_ID = """
+    return ids.data[k];
+"""
+
+
 @functools.cache
 def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
@@ -185,10 +193,14 @@ def build(precision: str) -> SimpleNamespace:
         k = cells.start[b]
         return k, k + cells.count[b], after
 
+    @wp.func_native(_LOAD_ID)
+    def load_id(ids: wp.array(dtype=wp.int32), k: int) -> int:
+        ...
+
     @wp.func(module=M)
     def take(cells: Cells, k: int):
-        """The particle at entry k of ``ids``, and the next entry."""
-        return cells.ids[k], k + 1
+        """The particle at entry k of ``ids``, and the next entry (a native load: ``_LOAD_ID``)."""
+        return load_id(cells.ids, k), k + 1
 
     @wp.func(module=M)
     def point_id(cells: Cells, k: int) -> int:

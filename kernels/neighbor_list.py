@@ -73,8 +73,8 @@ _STORE = """
     return value;
 """
 #: ``load(a, k)``: a[k] of a contiguous 1D array, k >= 0, without Warp's negative-index check and
-#: byte-stride product (about 8 SASS instructions a load): the build's walk reads the cell list's
-#: ids and the candidates' positions at every candidate.
+#: byte-stride product (about 8 SASS instructions a load): the build's walk reads the candidates'
+#: positions at every candidate (the cell list's ids likewise: kernels/cells.py ``take``).
 _LOAD = """
     return a.data[k];
 """
@@ -109,10 +109,6 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.func_native(_STORE)
     def store_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int, value: int) -> int:
-        ...
-
-    @wp.func_native(_LOAD)
-    def load_index(a: wp.array(dtype=wp.int32), k: int) -> int:
         ...
 
     @wp.func_native(_LOAD)
@@ -184,8 +180,7 @@ def build(precision: str) -> SimpleNamespace:
         while CL.box_more(qc, qlo, qhi):
             qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, radius)
             while qk < qe:
-                j = load_index(grid.ids, qk)  # (CL.take, by the native load)
-                qk += 1
+                j, qk = CL.take(grid, qk)
                 d = xi - load_vec3(x, j)
                 if wp.dot(d, d) < reach2 and j != i:
                     hij = Real(0.5) * (hi + load_real(h, j))  # the same expressions as the pair loops' tests

@@ -174,8 +174,7 @@ class Stepper:
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, xsph=config.xsph > 0.0 or not cuda,
             max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=fast_math, row_weight=None if "row_weight" not in tuning else bool(tuning["row_weight"]),
-            **static)
+            fast_math=fast_math, row_weight=tuning.get("row_weight"), **static)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
                                                            lanes=self.lanes, fast_math=fast_math, **static)
