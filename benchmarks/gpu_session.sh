@@ -31,6 +31,9 @@
 #   list     (2026-12-20, about 2 minutes) the CUDA tests of the list, bench_neighbours of HEAD and head_pkg
 #            (074372a: the list build's division), the defaults at 1e6 in both precisions, 40-step repeats,
 #            float32 with SPHWARP_ROW_WEIGHT=1
+#   pf       (2026-12-20b, about 9 minutes) the CUDA tests of the list and the walk, then 40-step repeats at 1e6:
+#            SPHWARP_PREFETCH=0/1/2 (and 2 at 88/56 registers), 074372a, the row weight with and without
+#            prefetch, float64 at 0/1/2; bench_neighbours of HEAD and head_pkg
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -76,6 +79,22 @@ bench() {
   log "start $name (limit $t s)"
   env "${envs[@]}" PYTHONPATH="$pp" timeout "$t" python3 "$script" --devices "${SESSION_DEVICE:-cuda:0}" "$@" --out "$R/$name.json" > "$R/$name.log" 2>&1
   log "end $name rc=$?"; grep -E "^\|" "$R/$name.log" | tail -2
+}
+# neighbours_vs_head ROUNDS MIN_LEFT: bench_neighbours (forced list builds at SESSION_SIZE) of HEAD and of
+# baseline_src/head_pkg, alternated ROUNDS times while more than MIN_LEFT seconds are left
+neighbours_vs_head() {
+  local round pkg tag pp
+  for (( round = 0; round < $1; round++ )); do
+    for pkg in . baseline_src/head_pkg; do
+      (( $(left) > $2 )) || return 0
+      [[ -d $pkg ]] || continue
+      tag=$([[ $pkg == . ]] && echo new || echo old); pp=/root/site; [[ $tag == old ]] && pp=$PWD/$pkg:/root/site
+      log "start neighbours $tag"
+      PYTHONPATH=$pp timeout 60 python3 $pkg/benchmarks/bench_neighbours.py --device ${SESSION_DEVICE:-cuda:0} \
+        --size ${SESSION_SIZE:-1e6} --repeats 7 > "$R/neighbours_${tag}_$round.log" 2>&1
+      log "end neighbours $tag rc=$?"; tail -1 "$R/neighbours_${tag}_$round.log"
+    done
+  done
 }
 B1="--sizes ${SESSION_SIZE:-1e6} --precisions float32 --steps 10 --repeats 5"
 # the settings before the CUDA defaults of 2026-12-15 (stepper.py CUDA_DEFAULTS)
@@ -238,20 +257,31 @@ if [[ +$mode+ == *+list+* ]]; then
   log "start CUDA tests of the list"
   timeout 100 python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_neighbor_list.py -k cuda > "$R/pytest_list.log" 2>&1
   log "end CUDA tests rc=$?"; tail -2 "$R/pytest_list.log"
-  for pkg in . baseline_src/head_pkg . baseline_src/head_pkg; do
-    (( $(left) > 80 )) || break
-    [[ -d $pkg ]] || continue
-    tag=$([[ $pkg == . ]] && echo new || echo old); pp=/root/site; [[ $tag == old ]] && pp=$PWD/$pkg:/root/site
-    log "start neighbours $tag"
-    PYTHONPATH=$pp timeout 60 python3 $pkg/benchmarks/bench_neighbours.py --device ${SESSION_DEVICE:-cuda:0} \
-      --size ${SESSION_SIZE:-1e6} --repeats 7 > "$R/neighbours_$tag.log" 2>&1
-    log "end neighbours $tag rc=$?"; tail -1 "$R/neighbours_$tag.log"
-  done
+  neighbours_vs_head 2 80
   B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
   bench defaults40 80 -- $B40 --precisions float32
   bench float64_40 80 -- $B40 --precisions float64
   bench head_defaults40 80 -- $B40 --precisions float32
   bench row_weight40 80 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
+fi
+if [[ +$mode+ == *+pf+* ]]; then  # 2026-12-20b: the list loops' prefetch levels (kernels/neighbor_list.py entry_walk)
+  log "start CUDA tests of the list and the walk"
+  timeout 150 python3 -m pytest -q -n 14 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
+    -k "cuda and (list or stale or skin or prefetch or specialised or build_options or lanes)" > "$R/pytest_pf.log" 2>&1
+  log "end CUDA tests rc=$?"; tail -2 "$R/pytest_pf.log"
+  B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
+  bench defaults40 80 -- $B40 --precisions float32
+  bench prefetch1_40 80 SPHWARP_PREFETCH=1 -- $B40 --precisions float32
+  bench prefetch2_40 80 SPHWARP_PREFETCH=2 -- $B40 --precisions float32
+  bench head_defaults40 80 -- $B40 --precisions float32
+  bench row_weight40 80 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
+  bench prefetch1_rw40 80 SPHWARP_PREFETCH=1 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
+  bench prefetch2_reg88_40 80 SPHWARP_PREFETCH=2 SPHWARP_PAIR_MAX_REGISTERS=88 SPHWARP_GRADIENT_MAX_REGISTERS=56 -- $B40 --precisions float32
+  bench defaults40b 80 -- $B40 --precisions float32
+  bench float64_40 80 -- $B40 --precisions float64
+  bench float64_prefetch1_40 80 SPHWARP_PREFETCH=1 -- $B40 --precisions float64
+  bench float64_prefetch2_40 80 SPHWARP_PREFETCH=2 -- $B40 --precisions float64
+  neighbours_vs_head 1 60
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150

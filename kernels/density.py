@@ -129,7 +129,7 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
 @functools.cache
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None,
                      lanes: int = 1, fast_math: bool = False, kernel_type: int | None = None,
-                     dimension: int | None = None) -> SimpleNamespace:
+                     dimension: int | None = None, prefetch: int = 0) -> SimpleNamespace:
     """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
@@ -139,7 +139,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     finish; with it, they leave the sums L and M in ``grad_v`` and ``correction`` for the third.
     ``max_registers`` caps the list kernel's registers per thread on CUDA (``__maxnreg__``);
     ``lanes`` (CUDA only) is its threads per list row (kernels/lanes.py, ``pair_kernels``);
-    ``fast_math``, ``kernel_type`` and ``dimension`` as in ``pair_kernels``.
+    ``fast_math``, ``kernel_type``, ``dimension`` and ``prefetch`` as in ``pair_kernels``.
 
     Outputs: L_i = sum_j (m_j/rho_j) (v_j - v_i) (x) grad_i W_ij [B_i]  (1/s); drho/dt = -rho tr(L);
     with ``corrected``, B_i = M_i^-1 is written to ``correction`` (for the momentum equation)."""
@@ -150,13 +150,15 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     D = build(precision, kernel_type, dimension)
     load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
+    WALK = neighbor_list.entry_walk(prefetch, precision)
     CL = cells.build(precision)
     Cells = CL.Cells
     Plane = B.Plane
     _, _, _, lane_sum33 = lanes_kernels.build(precision)
     LANES = lanes_kernels.require(lanes)
     M = (f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
-         + ("fm" if fast_math else "") + ("" if kernel_type is None else f"k{kernel_type}d{dimension}"))
+         + ("fm" if fast_math else "") + ("" if kernel_type is None else f"k{kernel_type}d{dimension}")
+         + (f"p{prefetch}" if prefetch else ""))
     if fast_math:  # CUDA only: approximate division and square root (pair_kernels)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
@@ -222,9 +224,10 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         L = mat33()
         Mc = mat33()
         # lane l's entries l, l + LANES, ... are column tid of the list (kernels/neighbor_list.py)
-        for k in range((listed - lane + wp.static(LANES - 1)) // wp.static(LANES)):
-            j = nbr[k, tid]
-            p0 = load4(packed, j)
+        entries = (listed - lane + wp.static(LANES - 1)) // wp.static(LANES)
+        j1, q1, jn = WALK.first(nbr, packed, tid, entries)  # (what ``prefetch`` reads ahead)
+        for k in range(entries):
+            j, p0, j1, q1, jn = WALK.step(nbr, packed, tid, k, entries, j1, q1, jn)
             p1 = load4(packed, n + j)
             hij = Real(0.5) * (hi + p0[3])
             inv_h = D.kernel.pair_inverse_h(hij, hi, inv_hi)  # (float64: 1/h_i where h_ij = h_i)

@@ -197,7 +197,7 @@ PACKED_ROW = {True: 7, False: 6}
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True, xsph: bool = True,
                  max_registers: int | None = None, lanes: int = 1, fast_math: bool = False,
                  kernel_type: int | None = None, dimension: int | None = None,
-                 row_weight: bool | None = None) -> SimpleNamespace:
+                 row_weight: bool | None = None, prefetch: int = 0) -> SimpleNamespace:
     """The momentum-energy pair loop as kernels with one signature, launched in order
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
@@ -233,7 +233,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     (both or neither) fix the SPH kernel at compile time (kernels/sph_kernel.py; the SPHParams
     fields are then ignored by the pair arithmetic). ``row_weight`` (default: float64 only) takes
     the artificial stress's 1/W(s) of a pair from the row's particle where the pair's h and spacing
-    are its own (``pair_contribution``)."""
+    are its own (``pair_contribution``). ``prefetch`` (0, 1, 2) issues the list's index loads and
+    the first gather one or two iterations ahead (kernels/neighbor_list.py ``entry_walk``)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec4 = wp.types.vector(4, Real)
@@ -241,6 +242,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     B = boundary.build(precision)
     E = build(precision)
     NL = neighbor_list.build(precision)
+    WALK = neighbor_list.entry_walk(prefetch, precision)
     CL = cells.build(precision)
     Cells = CL.Cells
     load4 = gather.build(precision)
@@ -252,7 +254,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
          f"r{max_registers or 0}"
          + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else "")
          + ("" if kernel_type is None else f"k{kernel_type}d{dimension}")
-         + ("" if row_weight is None else f"w{int(row_weight)}"))
+         + ("" if row_weight is None else f"w{int(row_weight)}") + (f"p{prefetch}" if prefetch else ""))
     if fast_math:  # CUDA: approximate division, square root and transcendentals (NVRTC --use_fast_math)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
@@ -379,12 +381,12 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         return t, rt
 
     @wp.func(module=M)
-    def packed_terms(j: int, xi: vec3, vi: vec3, hi: Real, inv_hi: Real, wi: Real, ti: mat33, ri: mat33, spi: Real,
+    def packed_terms(j: int, q0: vec4, xi: vec3, vi: vec3, hi: Real, inv_hi: Real, wi: Real, ti: mat33, ri: mat33, spi: Real,
                      ofi: Real, ci: Real, rhoi: Real, li: mat33, packed: wp.array(dtype=vec4), n: int,
                      use_art_stress: int, art_n: Real, corrected: int, hg: Real, hg_grad_v: wp.array(dtype=mat33),
                      xsph: Real, p: SPHParams):
-        """The list's neighbour j, from ``packed``: what ``neighbour_terms`` gives from the arrays."""
-        q0 = load4(packed, j)
+        """The list's neighbour j, from ``packed`` (``q0`` = packed[j], read by the walk: kernels/
+        neighbor_list.py ``entry_walk``): what ``neighbour_terms`` gives from the arrays."""
         hij = Real(0.5) * (hi + q0[3])
         rij = xi - vec3(q0[0], q0[1], q0[2])
         r, inv_r = K.pair_distance(rij)
@@ -548,8 +550,11 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         mu_max = Real(0.0)
         xs = vec3()
         # lane l's entries l, l + LANES, ... are column tid of the list (kernels/neighbor_list.py)
-        for k in range((listed - lane + wp.static(LANES - 1)) // wp.static(LANES)):
-            da, dde, mu, dxs = packed_terms(nbr[k, tid], xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, li, packed,
+        entries = (listed - lane + wp.static(LANES - 1)) // wp.static(LANES)
+        j1, q1, jn = WALK.first(nbr, packed, tid, entries)  # (what ``prefetch`` reads ahead)
+        for k in range(entries):
+            j, q, j1, q1, jn = WALK.step(nbr, packed, tid, k, entries, j1, q1, jn)
+            da, dde, mu, dxs = packed_terms(j, q, xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, li, packed,
                                             n, use_art_stress, art_n, corrected, hourglass, hg_grad_v, xsph, p)
             a += da
             de += dde

@@ -53,7 +53,7 @@ from types import SimpleNamespace
 
 import warp as wp
 
-from . import cells
+from . import cells, gather
 from . import lanes as lanes_kernels
 from . import sph_kernel
 from .types import module_name, real_types
@@ -77,6 +77,11 @@ _STORE = """
 #: positions at every candidate (the cell list's ids likewise: kernels/cells.py ``take``).
 _LOAD = """
     return a.data[k];
+"""
+#: ``load_entry(a, row, col)``: a[row, col] of the list (rows contiguous, row, col >= 0), the
+#: list loops' index load without Warp's index checks (``_STORE``).
+_LOAD_ENTRY = """
+    return reinterpret_cast<const int*>(reinterpret_cast<const char*>(a.data) + (size_t)row * (size_t)a.strides[0])[col];
 """
 #: The empty box's bounds (representable in float32).
 BIG = 1.0e30
@@ -304,5 +309,82 @@ def build(precision: str) -> SimpleNamespace:
         motion[6] = Real(0.0)
         motion[7] = Real(0.0)
 
-    return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale,
+    @wp.func_native(_LOAD_ENTRY)
+    def load_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int) -> int:
+        ...
+
+    return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale, load_entry=load_entry,
                            list_stale_warps=list_stale_warps, stale_decision=stale_decision, listed=listed, list_particle=list_particle)
+
+
+
+#: ``entry_walk`` levels: 0 reads entry k at iteration k, 1 also entry k + 1 (one iteration
+#: ahead), 2 entry k + 2 and the neighbour data of entry k + 1 (two ahead).
+PREFETCH_LEVELS = (0, 1, 2)
+
+
+@functools.cache
+def entry_walk(prefetch: int, precision: str) -> SimpleNamespace:
+    """How a list loop walks its column of the list and gathers each neighbour's first packed
+    vector, (x, h) in both loops (kernels/gather.py ``load4``): ``s = first(nbr, packed, tid,
+    entries)`` before the loop over its ``entries`` entries, ``j, q, s = step(nbr, packed, tid, k,
+    entries, s)`` at iteration k (j: entry k's neighbour, q = packed[j]; s: what the walk carries).
+
+    The column is ``nbr[k, tid]``, k = 0, 1, ...: at one k a warp's 32 threads read one line of
+    128 bytes, the next k's line lies a row of the list further (4 lanes n bytes). The list is
+    several times the L2, so the index loads come from DRAM, the gather of q waits for its index,
+    and the rest of the pair for q (the support test). ``prefetch`` (``PREFETCH_LEVELS``) issues
+    those loads earlier, so that their latency overlaps the previous pairs' arithmetic: 1 reads
+    entry k + 1 at iteration k (a register more), 2 reads entry k + 2 and gathers q of entry k + 1
+    (six registers more). The same neighbours and values in the same order at every level."""
+    if prefetch not in PREFETCH_LEVELS:
+        raise ValueError(f"prefetch = {prefetch!r}: must be one of {PREFETCH_LEVELS}")
+    T = real_types(precision)
+    vec4 = wp.types.vector(4, T.Real)
+    M = f"{module_name('neighbor_list', precision)}.walk{prefetch}"
+    load_entry = build(precision).load_entry
+    load4 = gather.build(precision)
+    LEVEL = int(prefetch)
+
+    @wp.func(module=M)
+    def first(nbr: wp.array2d(dtype=wp.int32), packed: wp.array(dtype=vec4), tid: int, entries: int):
+        """The walk's state before iteration 0: (j1, q1, jn) = (entry 0, packed[entry 0], entry 1)
+        as far as the level reads ahead (zeros where it does not, or past the column's end)."""
+        j1 = int(0)
+        q1 = vec4()
+        jn = int(0)
+        if wp.static(LEVEL >= 1):
+            if entries > 0:
+                j1 = load_entry(nbr, 0, tid)
+        if wp.static(LEVEL >= 2):
+            if entries > 0:
+                q1 = load4(packed, j1)
+            if entries > 1:
+                jn = load_entry(nbr, 1, tid)
+        return j1, q1, jn
+
+    @wp.func(module=M)
+    def step(nbr: wp.array2d(dtype=wp.int32), packed: wp.array(dtype=vec4), tid: int, k: int, entries: int,
+             j1: int, q1: vec4, jn: int):
+        """(entry k's neighbour j, packed[j], the state for iteration k + 1)."""
+        if wp.static(LEVEL == 0):
+            j = load_entry(nbr, k, tid)
+            return j, load4(packed, j), j1, q1, jn
+        if wp.static(LEVEL == 1):
+            j = j1
+            j_next = j1
+            if k + 1 < entries:
+                j_next = load_entry(nbr, k + 1, tid)
+            return j, load4(packed, j), j_next, q1, jn
+        j = j1
+        q = q1
+        j_next = jn
+        q_next = q1
+        jn_next = jn
+        if k + 1 < entries:
+            q_next = load4(packed, jn)
+        if k + 2 < entries:
+            jn_next = load_entry(nbr, k + 2, tid)
+        return j, q, j_next, q_next, jn_next
+
+    return SimpleNamespace(first=first, step=step)

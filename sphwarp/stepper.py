@@ -31,6 +31,7 @@ from sphwarp.kernels import lanes as lanes_kernels
 from sphwarp.kernels import momentum_energy as momentum_kernels
 from sphwarp.kernels import particle as particle_kernels
 from sphwarp.kernels import reorder as reorder_kernels
+from sphwarp.kernels.neighbor_list import PREFETCH_LEVELS
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
 from sphwarp.neighbors import NeighborGrid
 from sphwarp.state import Clock, Model, State
@@ -117,15 +118,16 @@ def cuda_tuning(precision: str = "float32") -> dict:
     as on the CPU; default 1, fixed at compile time), ``SPHWARP_ROW_WEIGHT`` (1: the momentum loop
     takes the artificial stress's 1/W(s) from the row where a pair's h and spacing are the row's,
     0: computes it for every pair; default 1 in float64, 0 in float32: kernels/momentum_energy.py
-    ``pair_kernels``)."""
+    ``pair_kernels``), ``SPHWARP_PREFETCH`` (0, 1 or 2: how many iterations ahead both list loops
+    read their list entries and first gathers, kernels/neighbor_list.py ``entry_walk``; default 0)."""
     out = dict(CUDA_DEFAULTS)
     out.update(CUDA_DEFAULTS_FLOAT32 if precision == "float32" else CUDA_DEFAULTS_FLOAT64)
-    switches = ("fast_math", "static_kernel", "row_weight")
+    switches = ("fast_math", "static_kernel", "row_weight", "prefetch")
     caps = ("max_registers", "gradient_max_registers")
     for key, name in (("block_dim", "SPHWARP_PAIR_BLOCK_DIM"), ("max_registers", "SPHWARP_PAIR_MAX_REGISTERS"),
                       ("gradient_max_registers", "SPHWARP_GRADIENT_MAX_REGISTERS"), ("lanes", "SPHWARP_LIST_LANES"),
                       ("fast_math", "SPHWARP_FAST_MATH"), ("static_kernel", "SPHWARP_STATIC_KERNEL"),
-                      ("row_weight", "SPHWARP_ROW_WEIGHT")):
+                      ("row_weight", "SPHWARP_ROW_WEIGHT"), ("prefetch", "SPHWARP_PREFETCH")):
         value = os.environ.get(name, "").strip()
         if value:
             try:
@@ -137,6 +139,8 @@ def cuda_tuning(precision: str = "float32") -> dict:
                                  + (" (or 0: the compiler's choice)" if key in caps else ""))
             if key in caps and out[key] == 0:
                 del out[key]
+    if out.get("prefetch", 0) not in PREFETCH_LEVELS:
+        raise ValueError(f"environment variable SPHWARP_PREFETCH={out['prefetch']}: must be 0, 1 or 2")
     if not lanes_kernels.valid(out["lanes"]):
         raise ValueError(f"environment variable SPHWARP_LIST_LANES={out['lanes']}: must be 1, 2, 4, 8, 16 or 32")
     if out["lanes"] > 1 and out.get("block_dim", 256) % 32 != 0:
@@ -174,10 +178,11 @@ class Stepper:
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, xsph=config.xsph > 0.0 or not cuda,
             max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=fast_math, row_weight=tuning.get("row_weight"), **static)
+            fast_math=fast_math, row_weight=tuning.get("row_weight"), prefetch=tuning.get("prefetch", 0), **static)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
-                                                           lanes=self.lanes, fast_math=fast_math, **static)
+                                                           lanes=self.lanes, fast_math=fast_math,
+                                                           prefetch=tuning.get("prefetch", 0), **static)
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()

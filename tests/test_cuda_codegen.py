@@ -129,7 +129,8 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     from sphwarp.stepper import cuda_tuning
 
     for name in ("SPHWARP_PAIR_BLOCK_DIM", "SPHWARP_PAIR_MAX_REGISTERS", "SPHWARP_GRADIENT_MAX_REGISTERS",
-                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL", "SPHWARP_ROW_WEIGHT"):
+                 "SPHWARP_LIST_LANES", "SPHWARP_FAST_MATH", "SPHWARP_STATIC_KERNEL", "SPHWARP_ROW_WEIGHT",
+                 "SPHWARP_PREFETCH"):
         monkeypatch.delenv(name, raising=False)
     # the defaults timed on the H100 (benchmarks/RESULTS.md, "The CUDA defaults")
     assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80,
@@ -151,6 +152,13 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     monkeypatch.setenv("SPHWARP_ROW_WEIGHT", "0")
     assert cuda_tuning("float64")["row_weight"] == 0
     monkeypatch.delenv("SPHWARP_ROW_WEIGHT")
+    for level in ("0", "1", "2"):  # a switch of three levels (kernels/neighbor_list.py ``entry_walk``)
+        monkeypatch.setenv("SPHWARP_PREFETCH", level)
+        assert cuda_tuning()["prefetch"] == int(level)
+    monkeypatch.setenv("SPHWARP_PREFETCH", "3")
+    with pytest.raises(ValueError, match="SPHWARP_PREFETCH=3: must be 0, 1 or 2"):
+        cuda_tuning()
+    monkeypatch.delenv("SPHWARP_PREFETCH")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "256")
     assert cuda_tuning("float64")["block_dim"] == 256  # the environment overrides float64's default
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")

@@ -446,10 +446,13 @@ def test_run_with_lanes_per_row_matches_one_lane(monkeypatch, lanes):
 
 
 @pytest.mark.skipif(not wp.get_cuda_device_count(), reason="needs a CUDA device")
-@pytest.mark.parametrize("precision, variable, tol", [("float64", "SPHWARP_STATIC_KERNEL", 1e-12),
-                                                     ("float32", "SPHWARP_FAST_MATH", 1e-4),
-                                                     ("float32", "SPHWARP_ROW_WEIGHT", 0.0)])
-def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol):
+@pytest.mark.parametrize("precision, variable, tol, value", [("float64", "SPHWARP_STATIC_KERNEL", 1e-12, "1"),
+                                                            ("float32", "SPHWARP_FAST_MATH", 1e-4, "1"),
+                                                            ("float32", "SPHWARP_ROW_WEIGHT", 0.0, "1"),
+                                                            ("float32", "SPHWARP_PREFETCH", 0.0, "1"),
+                                                            ("float32", "SPHWARP_PREFETCH", 0.0, "2"),
+                                                            ("float64", "SPHWARP_PREFETCH", 0.0, "2")])
+def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol, value):
     """The CUDA build options of the pair loops (sphwarp/stepper.py ``cuda_tuning``) on the colliding
     blocks on their wall, 40 steps in CUDA graphs, against the build without the option:
     - SPHWARP_STATIC_KERNEL (default on: the SPH kernel and dimension fixed at compile time) is the
@@ -461,20 +464,22 @@ def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol):
       collision over 40 steps, and far below any physical difference (a wrong term is O(1));
     - SPHWARP_ROW_WEIGHT (the artificial stress's 1/W(s) from the row where a pair's h and spacing
       are the row's; kernels/momentum_energy.py) in float32: the same bits (the blocks have one
-      spacing and one h, and artificial stress)."""
+      spacing and one h, and artificial stress);
+    - SPHWARP_PREFETCH = 1, 2 (the list loops read their entries and first gathers one or two
+      iterations ahead: kernels/neighbor_list.py ``entry_walk``): the same bits."""
     import tomllib
 
     data = tomllib.loads(COLLIDE)
     data["simulation"]["precision"] = precision
     runs = {}
-    for on in ("0", "1"):
+    for on in ("0", value):
         monkeypatch.setenv(variable, on)
         sim = Simulation.from_dict(data, device="cuda:0")
         sim.step(40)
         runs[on] = {k: sim.field(k) for k in ("position", "velocity", "internal_energy", "deviatoric_stress")}
     for k, ref in runs["0"].items():
         scale = np.abs(ref).max()
-        np.testing.assert_allclose(runs["1"][k], ref, rtol=0.0, atol=tol * scale, err_msg=k)
+        np.testing.assert_allclose(runs[value][k], ref, rtol=0.0, atol=tol * scale, err_msg=k)
     assert np.abs(runs["0"]["deviatoric_stress"]).max() > 1e6  # the blocks did collide
 
 
