@@ -31,9 +31,9 @@
 #   list     (2026-12-20, about 2 minutes) the CUDA tests of the list, bench_neighbours of HEAD and head_pkg
 #            (074372a: the list build's division), the defaults at 1e6 in both precisions, 40-step repeats,
 #            float32 with SPHWARP_ROW_WEIGHT=1
-#   pf       (2026-12-20b, about 9 minutes) the CUDA tests of the list and the walk, then 40-step repeats at 1e6:
-#            SPHWARP_PREFETCH=0/1/2 (and 2 at 88/56 registers), 074372a, the row weight with and without
-#            prefetch, float64 at 0/1/2; bench_neighbours of HEAD and head_pkg
+#   pf       (2026-12-20b, about 9 minutes) 40-step repeats at 1e6: SPHWARP_PREFETCH=0/1/2 (and 2 at 88/56
+#            registers), 074372a, the row weight with and without prefetch, float64 at 0/1/2; then the CUDA
+#            tests of the list and the walk, bench_neighbours of HEAD and head_pkg
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -265,10 +265,6 @@ if [[ +$mode+ == *+list+* ]]; then
   bench row_weight40 80 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
 fi
 if [[ +$mode+ == *+pf+* ]]; then  # 2026-12-20b: the list loops' prefetch levels (kernels/neighbor_list.py entry_walk)
-  log "start CUDA tests of the list and the walk"
-  timeout 150 python3 -m pytest -q -n 14 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
-    -k "cuda and (list or stale or skin or prefetch or specialised or build_options or lanes)" > "$R/pytest_pf.log" 2>&1
-  log "end CUDA tests rc=$?"; tail -2 "$R/pytest_pf.log"
   B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
   bench defaults40 80 -- $B40 --precisions float32
   bench prefetch1_40 80 SPHWARP_PREFETCH=1 -- $B40 --precisions float32
@@ -281,6 +277,11 @@ if [[ +$mode+ == *+pf+* ]]; then  # 2026-12-20b: the list loops' prefetch levels
   bench float64_40 80 -- $B40 --precisions float64
   bench float64_prefetch1_40 80 SPHWARP_PREFETCH=1 -- $B40 --precisions float64
   bench float64_prefetch2_40 80 SPHWARP_PREFETCH=2 -- $B40 --precisions float64
+  t=$(( $(left) - 10 )); (( t > 150 )) && t=150
+  log "start CUDA tests of the list and the walk (limit $t s)"
+  timeout $t python3 -m pytest -q -n 14 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
+    -k "cuda and (list or stale or skin or prefetch or specialised or build_options or lanes)" > "$R/pytest_pf.log" 2>&1
+  log "end CUDA tests rc=$?"; tail -2 "$R/pytest_pf.log"
   neighbours_vs_head 1 60
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
