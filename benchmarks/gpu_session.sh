@@ -31,9 +31,11 @@
 #   list     (2026-12-20, about 2 minutes) the CUDA tests of the list, bench_neighbours of HEAD and head_pkg
 #            (074372a: the list build's division), the defaults at 1e6 in both precisions, 40-step repeats,
 #            float32 with SPHWARP_ROW_WEIGHT=1
-#   pf       (2026-12-20b, about 9 minutes) 40-step repeats at 1e6: SPHWARP_PREFETCH=0/1/2 (and 2 at 88/56
-#            registers), 074372a, the row weight with and without prefetch, float64 at 0/1/2; then the CUDA
-#            tests of the list and the walk, bench_neighbours of HEAD and head_pkg
+#   pf       (2026-12-20b, about 4 minutes) 40-step repeats at 1e6: SPHWARP_PREFETCH=0/1 (then 2 as well, since
+#            removed), 074372a, the row weight with and without prefetch, float64 at 0/1; then the CUDA tests
+#            of the list and the walk, bench_neighbours of HEAD and head_pkg
+#   pf2      (2026-12-20b) with prefetch: kernel_times in both precisions, float32 at blocks of 128 with 72
+#            registers and at 88, float64 with 1 and 4 lanes, the sizes 4e6 and 1.6e7 in both precisions
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -266,23 +268,32 @@ if [[ +$mode+ == *+list+* ]]; then
 fi
 if [[ +$mode+ == *+pf+* ]]; then  # 2026-12-20b: the list loops' prefetch levels (kernels/neighbor_list.py entry_walk)
   B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
-  bench defaults40 80 -- $B40 --precisions float32
+  bench defaults40 80 SPHWARP_PREFETCH=0 -- $B40 --precisions float32
   bench prefetch1_40 80 SPHWARP_PREFETCH=1 -- $B40 --precisions float32
-  bench prefetch2_40 80 SPHWARP_PREFETCH=2 -- $B40 --precisions float32
   bench head_defaults40 80 -- $B40 --precisions float32
-  bench row_weight40 80 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
+  bench row_weight40 80 SPHWARP_PREFETCH=0 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
   bench prefetch1_rw40 80 SPHWARP_PREFETCH=1 SPHWARP_ROW_WEIGHT=1 -- $B40 --precisions float32
-  bench prefetch2_reg88_40 80 SPHWARP_PREFETCH=2 SPHWARP_PAIR_MAX_REGISTERS=88 SPHWARP_GRADIENT_MAX_REGISTERS=56 -- $B40 --precisions float32
-  bench defaults40b 80 -- $B40 --precisions float32
-  bench float64_40 80 -- $B40 --precisions float64
+  bench defaults40b 80 SPHWARP_PREFETCH=0 -- $B40 --precisions float32
+  bench float64_40 80 SPHWARP_PREFETCH=0 -- $B40 --precisions float64
   bench float64_prefetch1_40 80 SPHWARP_PREFETCH=1 -- $B40 --precisions float64
-  bench float64_prefetch2_40 80 SPHWARP_PREFETCH=2 -- $B40 --precisions float64
   t=$(( $(left) - 10 )); (( t > 150 )) && t=150
   log "start CUDA tests of the list and the walk (limit $t s)"
   timeout $t python3 -m pytest -q -n 14 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
     -k "cuda and (list or stale or skin or prefetch or specialised or build_options or lanes)" > "$R/pytest_pf.log" 2>&1
   log "end CUDA tests rc=$?"; tail -2 "$R/pytest_pf.log"
   neighbours_vs_head 1 60
+fi
+if [[ +$mode+ == *+pf2+* ]]; then  # 2026-12-20b: prefetch 1 in both precisions: kernel times, settings, sizes
+  export SPHWARP_PREFETCH=1  # (the default since)
+  kernel_times_both
+  B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
+  bench pf1_block128_reg72 70 SPHWARP_PAIR_BLOCK_DIM=128 SPHWARP_PAIR_MAX_REGISTERS=72 -- $B40 --precisions float32
+  bench pf1_reg88 70 SPHWARP_PAIR_MAX_REGISTERS=88 -- $B40 --precisions float32
+  bench pf1_float64_lanes1 70 SPHWARP_LIST_LANES=1 -- $B40 --precisions float64
+  bench pf1_float64_lanes4 70 SPHWARP_LIST_LANES=4 -- $B40 --precisions float64
+  bench pf1_sizes32 150 -- --sizes 4e6,1.6e7 --precisions float32 --steps 10 --repeats 3
+  bench pf1_sizes64 150 -- --sizes 4e6,1.6e7 --precisions float64 --steps 10 --repeats 3
+  unset SPHWARP_PREFETCH
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150

@@ -129,7 +129,7 @@ def build(precision: str, kernel_type: int | None = None, dimension: int | None 
 @functools.cache
 def gradient_kernels(precision: str, images: bool = True, max_registers: int | None = None,
                      lanes: int = 1, fast_math: bool = False, kernel_type: int | None = None,
-                     dimension: int | None = None, prefetch: int = 0) -> SimpleNamespace:
+                     dimension: int | None = None, prefetch: bool = False) -> SimpleNamespace:
     """The velocity-gradient loop as kernels with one signature, launched in order
     (``sequence``), like the momentum loop's (kernels/momentum_energy.py, ``pair_kernels``):
     ``pack_gradient`` writes (x, h) and (v, m/rho) of every particle into ``packed`` (two planes of
@@ -150,7 +150,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     D = build(precision, kernel_type, dimension)
     load4 = gather.build(precision)
     NL = neighbor_list.build(precision)
-    WALK = neighbor_list.entry_walk(prefetch, precision)
+    WALK = neighbor_list.entry_walk(bool(prefetch), precision)
     CL = cells.build(precision)
     Cells = CL.Cells
     Plane = B.Plane
@@ -158,7 +158,7 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
     LANES = lanes_kernels.require(lanes)
     M = (f"{module_name('density', precision)}.i{int(images)}r{max_registers or 0}" + (f"l{LANES}" if LANES > 1 else "")
          + ("fm" if fast_math else "") + ("" if kernel_type is None else f"k{kernel_type}d{dimension}")
-         + (f"p{prefetch}" if prefetch else ""))
+         + ("p" if prefetch else ""))
     if fast_math:  # CUDA only: approximate division and square root (pair_kernels)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
@@ -225,9 +225,9 @@ def gradient_kernels(precision: str, images: bool = True, max_registers: int | N
         Mc = mat33()
         # lane l's entries l, l + LANES, ... are column tid of the list (kernels/neighbor_list.py)
         entries = (listed - lane + wp.static(LANES - 1)) // wp.static(LANES)
-        j1, q1, jn = WALK.first(nbr, packed, tid, entries)  # (what ``prefetch`` reads ahead)
+        jn = WALK.first(nbr, tid, entries)  # (with ``prefetch``: the next iteration's entry)
         for k in range(entries):
-            j, p0, j1, q1, jn = WALK.step(nbr, packed, tid, k, entries, j1, q1, jn)
+            j, p0, jn = WALK.step(nbr, packed, tid, k, entries, jn)
             p1 = load4(packed, n + j)
             hij = Real(0.5) * (hi + p0[3])
             inv_h = D.kernel.pair_inverse_h(hij, hi, inv_hi)  # (float64: 1/h_i where h_ij = h_i)

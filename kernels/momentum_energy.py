@@ -197,7 +197,7 @@ PACKED_ROW = {True: 7, False: 6}
 def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, images: bool = True, xsph: bool = True,
                  max_registers: int | None = None, lanes: int = 1, fast_math: bool = False,
                  kernel_type: int | None = None, dimension: int | None = None,
-                 row_weight: bool | None = None, prefetch: int = 0) -> SimpleNamespace:
+                 row_weight: bool | None = None, prefetch: bool = False) -> SimpleNamespace:
     """The momentum-energy pair loop as kernels with one signature, launched in order
     (``sequence``): ``pack_neighbours`` copies what the list loop gathers per neighbour into
     ``packed`` (``PACKED_ROW[art]`` 4-vectors per particle, read with one vector load each:
@@ -233,8 +233,8 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     (both or neither) fix the SPH kernel at compile time (kernels/sph_kernel.py; the SPHParams
     fields are then ignored by the pair arithmetic). ``row_weight`` (default: float64 only) takes
     the artificial stress's 1/W(s) of a pair from the row's particle where the pair's h and spacing
-    are its own (``pair_contribution``). ``prefetch`` (0, 1, 2) issues the list's index loads and
-    the first gather one or two iterations ahead (kernels/neighbor_list.py ``entry_walk``)."""
+    are its own (``pair_contribution``). ``prefetch`` reads the list's entry of the next iteration
+    ahead (kernels/neighbor_list.py ``entry_walk``: the stepper's default on CUDA)."""
     T = real_types(precision)
     Real, vec3, mat33, SPHParams, MaterialParams = T.Real, T.vec3, T.mat33, T.SPHParams, T.MaterialParams
     vec4 = wp.types.vector(4, Real)
@@ -242,7 +242,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
     B = boundary.build(precision)
     E = build(precision)
     NL = neighbor_list.build(precision)
-    WALK = neighbor_list.entry_walk(prefetch, precision)
+    WALK = neighbor_list.entry_walk(bool(prefetch), precision)
     CL = cells.build(precision)
     Cells = CL.Cells
     load4 = gather.build(precision)
@@ -254,7 +254,7 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
          f"r{max_registers or 0}"
          + (f"l{LANES}" if LANES > 1 else "") + ("fm" if fast_math else "")
          + ("" if kernel_type is None else f"k{kernel_type}d{dimension}")
-         + ("" if row_weight is None else f"w{int(row_weight)}") + (f"p{prefetch}" if prefetch else ""))
+         + ("" if row_weight is None else f"w{int(row_weight)}") + ("p" if prefetch else ""))
     if fast_math:  # CUDA: approximate division, square root and transcendentals (NVRTC --use_fast_math)
         wp.get_module(M).options["fast_math"] = True
     SUPPORT = sph_kernel.SUPPORT
@@ -551,9 +551,9 @@ def pair_kernels(precision: str, art: bool = True, hourglass: bool = True, image
         xs = vec3()
         # lane l's entries l, l + LANES, ... are column tid of the list (kernels/neighbor_list.py)
         entries = (listed - lane + wp.static(LANES - 1)) // wp.static(LANES)
-        j1, q1, jn = WALK.first(nbr, packed, tid, entries)  # (what ``prefetch`` reads ahead)
+        jn = WALK.first(nbr, tid, entries)  # (with ``prefetch``: the next iteration's entry)
         for k in range(entries):
-            j, q, j1, q1, jn = WALK.step(nbr, packed, tid, k, entries, j1, q1, jn)
+            j, q, jn = WALK.step(nbr, packed, tid, k, entries, jn)
             da, dde, mu, dxs = packed_terms(j, q, xi, vi, hi, inv_hi, wi, ti, ri, spi, ofi, ci, rhoi, li, packed,
                                             n, use_art_stress, art_n, corrected, hourglass, hg_grad_v, xsph, p)
             a += da

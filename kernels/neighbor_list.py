@@ -318,73 +318,51 @@ def build(precision: str) -> SimpleNamespace:
 
 
 
-#: ``entry_walk`` levels: 0 reads entry k at iteration k, 1 also entry k + 1 (one iteration
-#: ahead), 2 entry k + 2 and the neighbour data of entry k + 1 (two ahead).
-PREFETCH_LEVELS = (0, 1, 2)
-
 
 @functools.cache
-def entry_walk(prefetch: int, precision: str) -> SimpleNamespace:
+def entry_walk(prefetch: bool, precision: str) -> SimpleNamespace:
     """How a list loop walks its column of the list and gathers each neighbour's first packed
-    vector, (x, h) in both loops (kernels/gather.py ``load4``): ``s = first(nbr, packed, tid,
-    entries)`` before the loop over its ``entries`` entries, ``j, q, s = step(nbr, packed, tid, k,
-    entries, s)`` at iteration k (j: entry k's neighbour, q = packed[j]; s: what the walk carries).
+    vector, (x, h) in both loops (kernels/gather.py ``load4``): ``jn = first(nbr, tid, entries)``
+    before the loop over its ``entries`` entries, ``j, q, jn = step(nbr, packed, tid, k, entries,
+    jn)`` at iteration k (j: entry k's neighbour, q = packed[j]).
 
     The column is ``nbr[k, tid]``, k = 0, 1, ...: at one k a warp's 32 threads read one line of
-    128 bytes, the next k's line lies a row of the list further (4 lanes n bytes). The list is
-    several times the L2, so the index loads come from DRAM, the gather of q waits for its index,
-    and the rest of the pair for q (the support test). ``prefetch`` (``PREFETCH_LEVELS``) issues
-    those loads earlier, so that their latency overlaps the previous pairs' arithmetic: 1 reads
-    entry k + 1 at iteration k (a register more), 2 reads entry k + 2 and gathers q of entry k + 1
-    (six registers more). The same neighbours and values in the same order at every level."""
-    if prefetch not in PREFETCH_LEVELS:
-        raise ValueError(f"prefetch = {prefetch!r}: must be one of {PREFETCH_LEVELS}")
+    128 bytes, and the next k's line lies a row of the list further (4 lanes n bytes). The list is
+    several times the L2, so the index loads come from DRAM, and the gather of q waits for its
+    index, the rest of the pair for q (the support test). With ``prefetch`` the load of entry k + 1
+    is issued at iteration k, one register more, and its latency overlaps a whole pair's arithmetic:
+    on the H200 at 1e6 (benchmarks/RESULTS.md, 2026-12-20b) the momentum loop went 1.156 -> 0.948 ms
+    and the velocity-gradient loop 0.455 -> 0.372 in float32, the step 2.21 -> 1.93 ms (float64:
+    4.86 -> 4.32). Reading q one iteration ahead as well (entry k + 2's index, k + 1's q: six
+    registers more) spilled under the float32 caps and was slower (2.07 ms; 2.41 at 88 registers).
+    The same neighbours and values in the same order either way."""
     T = real_types(precision)
     vec4 = wp.types.vector(4, T.Real)
-    M = f"{module_name('neighbor_list', precision)}.walk{prefetch}"
+    M = f"{module_name('neighbor_list', precision)}.walk{int(bool(prefetch))}"
     load_entry = build(precision).load_entry
     load4 = gather.build(precision)
-    LEVEL = int(prefetch)
+    PREFETCH = bool(prefetch)
 
     @wp.func(module=M)
-    def first(nbr: wp.array2d(dtype=wp.int32), packed: wp.array(dtype=vec4), tid: int, entries: int):
-        """The walk's state before iteration 0: (j1, q1, jn) = (entry 0, packed[entry 0], entry 1)
-        as far as the level reads ahead (zeros where it does not, or past the column's end)."""
-        j1 = int(0)
-        q1 = vec4()
+    def first(nbr: wp.array2d(dtype=wp.int32), tid: int, entries: int) -> int:
+        """With ``prefetch``, entry 0 of column ``tid`` (0 for an empty column); else 0 (unused)."""
         jn = int(0)
-        if wp.static(LEVEL >= 1):
+        if wp.static(PREFETCH):
             if entries > 0:
-                j1 = load_entry(nbr, 0, tid)
-        if wp.static(LEVEL >= 2):
-            if entries > 0:
-                q1 = load4(packed, j1)
-            if entries > 1:
-                jn = load_entry(nbr, 1, tid)
-        return j1, q1, jn
+                jn = load_entry(nbr, 0, tid)
+        return jn
 
     @wp.func(module=M)
     def step(nbr: wp.array2d(dtype=wp.int32), packed: wp.array(dtype=vec4), tid: int, k: int, entries: int,
-             j1: int, q1: vec4, jn: int):
-        """(entry k's neighbour j, packed[j], the state for iteration k + 1)."""
-        if wp.static(LEVEL == 0):
-            j = load_entry(nbr, k, tid)
-            return j, load4(packed, j), j1, q1, jn
-        if wp.static(LEVEL == 1):
-            j = j1
-            j_next = j1
+             jn: int):
+        """(entry k's neighbour j, packed[j], what to pass at iteration k + 1)."""
+        if wp.static(PREFETCH):
+            j = jn
+            j_next = jn
             if k + 1 < entries:
                 j_next = load_entry(nbr, k + 1, tid)
-            return j, load4(packed, j), j_next, q1, jn
-        j = j1
-        q = q1
-        j_next = jn
-        q_next = q1
-        jn_next = jn
-        if k + 1 < entries:
-            q_next = load4(packed, jn)
-        if k + 2 < entries:
-            jn_next = load_entry(nbr, k + 2, tid)
-        return j, q, j_next, q_next, jn_next
+            return j, load4(packed, j), j_next
+        j = load_entry(nbr, k, tid)
+        return j, load4(packed, j), jn
 
     return SimpleNamespace(first=first, step=step)

@@ -31,7 +31,6 @@ from sphwarp.kernels import lanes as lanes_kernels
 from sphwarp.kernels import momentum_energy as momentum_kernels
 from sphwarp.kernels import particle as particle_kernels
 from sphwarp.kernels import reorder as reorder_kernels
-from sphwarp.kernels.neighbor_list import PREFETCH_LEVELS
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
 from sphwarp.neighbors import NeighborGrid
 from sphwarp.state import Clock, Model, State
@@ -100,7 +99,9 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
 #: with 2 lanes a row: 4.92 ms per step at 1e6, against 5.17 with one lane and 6.06 at 256 threads
 #: (at 164 registers a multiprocessor holds 12 warps: three blocks of 4, one of 8), 5.27 at 192,
 #: 5.19 at 64, 4.96 with 4 lanes; a cap of 128 registers (16 warps) spills: 6.02.
-CUDA_DEFAULTS = {"lanes": 1, "fast_math": 1}
+#: Both list loops read their next list entry an iteration ahead (``prefetch``, kernels/neighbor_list.py
+#: ``entry_walk``; H200, 2026-12-20b): float32 2.21 -> 1.93 ms per step at 1e6, float64 4.86 -> 4.32.
+CUDA_DEFAULTS = {"lanes": 1, "fast_math": 1, "prefetch": 1}
 CUDA_DEFAULTS_FLOAT32 = {"lanes": 4, "max_registers": 80, "gradient_max_registers": 48}
 CUDA_DEFAULTS_FLOAT64 = {"lanes": 2, "block_dim": 128}
 
@@ -118,8 +119,8 @@ def cuda_tuning(precision: str = "float32") -> dict:
     as on the CPU; default 1, fixed at compile time), ``SPHWARP_ROW_WEIGHT`` (1: the momentum loop
     takes the artificial stress's 1/W(s) from the row where a pair's h and spacing are the row's,
     0: computes it for every pair; default 1 in float64, 0 in float32: kernels/momentum_energy.py
-    ``pair_kernels``), ``SPHWARP_PREFETCH`` (0, 1 or 2: how many iterations ahead both list loops
-    read their list entries and first gathers, kernels/neighbor_list.py ``entry_walk``; default 0)."""
+    ``pair_kernels``), ``SPHWARP_PREFETCH`` (1: both list loops read their next list entry an
+    iteration ahead, 0: at its iteration; kernels/neighbor_list.py ``entry_walk``; default 1)."""
     out = dict(CUDA_DEFAULTS)
     out.update(CUDA_DEFAULTS_FLOAT32 if precision == "float32" else CUDA_DEFAULTS_FLOAT64)
     switches = ("fast_math", "static_kernel", "row_weight", "prefetch")
@@ -139,8 +140,8 @@ def cuda_tuning(precision: str = "float32") -> dict:
                                  + (" (or 0: the compiler's choice)" if key in caps else ""))
             if key in caps and out[key] == 0:
                 del out[key]
-    if out.get("prefetch", 0) not in PREFETCH_LEVELS:
-        raise ValueError(f"environment variable SPHWARP_PREFETCH={out['prefetch']}: must be 0, 1 or 2")
+    if out["prefetch"] not in (0, 1):
+        raise ValueError(f"environment variable SPHWARP_PREFETCH={out['prefetch']}: must be 0 or 1")
     if not lanes_kernels.valid(out["lanes"]):
         raise ValueError(f"environment variable SPHWARP_LIST_LANES={out['lanes']}: must be 1, 2, 4, 8, 16 or 32")
     if out["lanes"] > 1 and out.get("block_dim", 256) % 32 != 0:
@@ -178,11 +179,11 @@ class Stepper:
             precision, art=config.artificial_stress > 0.0 or not cuda, hourglass=config.hourglass > 0.0 or not cuda,
             images=has_planes or not cuda, xsph=config.xsph > 0.0 or not cuda,
             max_registers=tuning.get("max_registers"), lanes=self.lanes,
-            fast_math=fast_math, row_weight=tuning.get("row_weight"), prefetch=tuning.get("prefetch", 0), **static)
+            fast_math=fast_math, row_weight=tuning.get("row_weight"), prefetch=bool(tuning.get("prefetch", 0)), **static)
         self.k_gradient = density_kernels.gradient_kernels(precision, images=has_planes or not cuda,
                                                            max_registers=tuning.get("gradient_max_registers"),
                                                            lanes=self.lanes, fast_math=fast_math,
-                                                           prefetch=tuning.get("prefetch", 0), **static)
+                                                           prefetch=bool(tuning.get("prefetch", 0)), **static)
         self.k_integrate = integrate_kernels.build(precision)
         self.k_particle = particle_kernels.build(precision)
         p = T.SPHParams()

@@ -134,9 +134,9 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
         monkeypatch.delenv(name, raising=False)
     # the defaults timed on the H100 (benchmarks/RESULTS.md, "The CUDA defaults")
     assert cuda_tuning() == cuda_tuning("float32") == {"lanes": 4, "fast_math": 1, "max_registers": 80,
-                                                       "gradient_max_registers": 48}
+                                                       "gradient_max_registers": 48, "prefetch": 1}
     # no caps (doubles take two registers); blocks of 128: 12 warps a multiprocessor at 164 registers
-    assert cuda_tuning("float64") == {"lanes": 2, "fast_math": 1, "block_dim": 128}
+    assert cuda_tuning("float64") == {"lanes": 2, "fast_math": 1, "block_dim": 128, "prefetch": 1}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "1")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "128")
     monkeypatch.setenv("SPHWARP_FAST_MATH", "0")
@@ -144,7 +144,7 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     monkeypatch.setenv("SPHWARP_PAIR_MAX_REGISTERS", "0")  # the compiler's choice
     monkeypatch.setenv("SPHWARP_GRADIENT_MAX_REGISTERS", "64")
     assert cuda_tuning() == {"lanes": 1, "block_dim": 128, "fast_math": 0, "static_kernel": 0,
-                             "gradient_max_registers": 64}
+                             "gradient_max_registers": 64, "prefetch": 1}
     monkeypatch.setenv("SPHWARP_LIST_LANES", "2")
     assert cuda_tuning("float64")["lanes"] == 2
     monkeypatch.setenv("SPHWARP_ROW_WEIGHT", "1")  # a switch: 0 is kept (not "the compiler's choice")
@@ -152,11 +152,10 @@ def test_cuda_tuning_reads_the_environment(monkeypatch):
     monkeypatch.setenv("SPHWARP_ROW_WEIGHT", "0")
     assert cuda_tuning("float64")["row_weight"] == 0
     monkeypatch.delenv("SPHWARP_ROW_WEIGHT")
-    for level in ("0", "1", "2"):  # a switch of three levels (kernels/neighbor_list.py ``entry_walk``)
-        monkeypatch.setenv("SPHWARP_PREFETCH", level)
-        assert cuda_tuning()["prefetch"] == int(level)
-    monkeypatch.setenv("SPHWARP_PREFETCH", "3")
-    with pytest.raises(ValueError, match="SPHWARP_PREFETCH=3: must be 0, 1 or 2"):
+    monkeypatch.setenv("SPHWARP_PREFETCH", "0")  # a switch (kernels/neighbor_list.py ``entry_walk``)
+    assert cuda_tuning()["prefetch"] == 0
+    monkeypatch.setenv("SPHWARP_PREFETCH", "2")
+    with pytest.raises(ValueError, match="SPHWARP_PREFETCH=2: must be 0 or 1"):
         cuda_tuning()
     monkeypatch.delenv("SPHWARP_PREFETCH")
     monkeypatch.setenv("SPHWARP_PAIR_BLOCK_DIM", "256")

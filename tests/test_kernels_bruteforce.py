@@ -27,7 +27,6 @@ from numpy.polynomial import Polynomial as P
 from sphwarp.kernels import density as density_kernels
 from sphwarp.kernels import eos as eos_kernels
 from sphwarp.kernels import momentum_energy as momentum_kernels
-from sphwarp.kernels import neighbor_list as neighbor_list_kernels
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
 from sphwarp.materials import material_params, resolve_material
 from sphwarp.neighbors import NeighborGrid
@@ -846,12 +845,12 @@ def test_specialised_pair_kernels_equal_the_general_build(rng, dimension, precis
 
 
 @pytest.mark.parametrize("neighbors", ["list", "short", "skin"])
-def test_prefetch_levels_walk_the_same_neighbours(rng, dimension, precision, device, neighbors, launch):
-    """Both list loops read the list and the first gather one or two iterations ahead with
-    ``prefetch`` (kernels/neighbor_list.py ``entry_walk``): the same neighbours in the same order,
-    so the same bits as without, at every row length, including the rows of 0, 1 and 2 entries that
-    the walk's edges handle (three particles moved apart: one alone, two a pair; with 4 lanes on
-    CUDA, lanes of 0 and 1 entries besides)."""
+def test_prefetch_walks_the_same_neighbours(rng, dimension, precision, device, neighbors, launch):
+    """Both list loops read their next list entry an iteration ahead with ``prefetch``
+    (kernels/neighbor_list.py ``entry_walk``, the CUDA default): the same neighbours in the same
+    order, so the same bits as without, at every row length, including the rows of 0 and 1 entries
+    that the walk's edges handle (three particles moved apart: one alone, two a pair; with 4 lanes
+    on CUDA, lanes of 0 and 1 entries besides)."""
     s = System(rng, dimension, precision, device)
     x = s.x.copy()
     x[0, 0] += 40.0 * DX  # no neighbour
@@ -868,24 +867,18 @@ def test_prefetch_levels_walk_the_same_neighbours(rng, dimension, precision, dev
     base = dict(art=True, hourglass=False, images=False, xsph=False, lanes=lanes,
                 kernel_type=KERNEL_TYPES["cubic_spline"], dimension=dimension)
     results = {}
-    for level in (0, 1, 2):
-        spec = dict(base, prefetch=level)
-        s._rng = np.random.default_rng(7)  # the "skin" list's earlier positions: the same at every level
+    for prefetch in (False, True):
+        spec = dict(base, prefetch=prefetch)
+        s._rng = np.random.default_rng(7)  # the "skin" list's earlier positions: the same both times
         grad = run_velocity_gradient(s, launch, neighbors=neighbors, corrected=1,
                                      specialise={k: spec[k] for k in ("images", "lanes", "kernel_type", "dimension",
                                                                       "prefetch")})
         s._rng = np.random.default_rng(7)
-        results[level] = run_momentum_energy(s, sigma, launch, specialise=spec, **kw)[:3] + grad
-    got = np.abs(results[0][0]).max(axis=1)
+        results[prefetch] = run_momentum_energy(s, sigma, launch, specialise=spec, **kw)[:3] + grad
+    got = np.abs(results[False][0]).max(axis=1)
     assert got[0] == 0.0 and got[1] > 0.0 and got[2] > 0.0  # the lone particle feels nothing, the pair does
-    for level in (1, 2):
-        for what, a0, a1 in zip(("accel", "de/dt", "mu max", "grad v", "drho/dt"), results[0], results[level]):
-            assert np.array_equal(np.asarray(a0), np.asarray(a1)), f"prefetch {level}: {what}"
-
-
-def test_prefetch_level_is_checked():
-    with pytest.raises(ValueError, match="prefetch = 3"):
-        neighbor_list_kernels.entry_walk(3, "float32")
+    for what, a0, a1 in zip(("accel", "de/dt", "mu max", "grad v", "drho/dt"), results[False], results[True]):
+        assert np.array_equal(np.asarray(a0), np.asarray(a1)), what
 
 
 def test_hourglass_spares_linear_fields_and_damps_checkerboards(rng, dimension, precision, device, launch):

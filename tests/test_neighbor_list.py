@@ -450,8 +450,7 @@ def test_run_with_lanes_per_row_matches_one_lane(monkeypatch, lanes):
                                                             ("float32", "SPHWARP_FAST_MATH", 1e-4, "1"),
                                                             ("float32", "SPHWARP_ROW_WEIGHT", 0.0, "1"),
                                                             ("float32", "SPHWARP_PREFETCH", 0.0, "1"),
-                                                            ("float32", "SPHWARP_PREFETCH", 0.0, "2"),
-                                                            ("float64", "SPHWARP_PREFETCH", 0.0, "2")])
+                                                            ("float64", "SPHWARP_PREFETCH", 0.0, "1")])
 def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol, value):
     """The CUDA build options of the pair loops (sphwarp/stepper.py ``cuda_tuning``) on the colliding
     blocks on their wall, 40 steps in CUDA graphs, against the build without the option:
@@ -465,8 +464,8 @@ def test_cuda_build_options_keep_the_run(monkeypatch, precision, variable, tol, 
     - SPHWARP_ROW_WEIGHT (the artificial stress's 1/W(s) from the row where a pair's h and spacing
       are the row's; kernels/momentum_energy.py) in float32: the same bits (the blocks have one
       spacing and one h, and artificial stress);
-    - SPHWARP_PREFETCH = 1, 2 (the list loops read their entries and first gathers one or two
-      iterations ahead: kernels/neighbor_list.py ``entry_walk``): the same bits."""
+    - SPHWARP_PREFETCH (default on: the list loops read their next entry an iteration ahead,
+      kernels/neighbor_list.py ``entry_walk``): the same bits in both precisions."""
     import tomllib
 
     data = tomllib.loads(COLLIDE)
