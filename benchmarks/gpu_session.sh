@@ -36,6 +36,8 @@
 #            of the list and the walk, bench_neighbours of HEAD and head_pkg
 #   pf2      (2026-12-20b) with prefetch: kernel_times in both precisions, float32 at blocks of 128 with 72
 #            registers and at 88, float64 with 1 and 4 lanes, the sizes 4e6 and 1.6e7 in both precisions
+#   short    (2026-12-20b, about 2 minutes) the defaults and SPHWARP_PREFETCH=0 at 1e6 in both precisions, 40-step
+#            repeats (for another card)
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -294,6 +296,14 @@ if [[ +$mode+ == *+pf2+* ]]; then  # 2026-12-20b: prefetch 1 in both precisions:
   bench pf1_sizes32 150 -- --sizes 4e6,1.6e7 --precisions float32 --steps 10 --repeats 3
   bench pf1_sizes64 150 -- --sizes 4e6,1.6e7 --precisions float64 --steps 10 --repeats 3
   unset SPHWARP_PREFETCH
+fi
+if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20b: the defaults (prefetch) against no prefetch, both precisions, 40-step repeats
+  B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
+  bench defaults40 70 -- $B40 --precisions float32
+  bench prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float32
+  bench float64_40 70 -- $B40 --precisions float64
+  bench float64_prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float64
+  bench defaults40b 70 -- $B40 --precisions float32
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150
