@@ -69,6 +69,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-registers", default="0,96,80,64", help="caps of the momentum list kernel (0: none)")
     p.add_argument("--gradient-max-registers", default="0,64,56", help="caps of the velocity-gradient list kernel")
     p.add_argument("--lanes", default="1", help="threads per list row (powers of two; more than 1 needs CUDA)")
+    p.add_argument("--prefetch", type=int, default=1, choices=[0, 1],
+                   help="the list loops read their next entry ahead (kernels/neighbor_list.py entry_walk; the CUDA default)")
     p.add_argument("--launches", type=int, default=20)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "kernels.json"))
@@ -92,13 +94,15 @@ def main(argv=None) -> int:
                     images=sim.model.planes.shape[0] > 0, xsph=cfg.xsph > 0.0)
     loops = {
         "momentum-energy": (lambda r, lanes: momentum_energy.pair_kernels(args.precision, max_registers=r or None,
-                                                                          lanes=lanes, **features).momentum_energy_list,
+                                                                          lanes=lanes, prefetch=bool(args.prefetch),
+                                                                          **features).momentum_energy_list,
                             st.momentum_inputs(s.position, s.velocity, s.density, s.smoothing_length, s.sound_speed,
                                                sim.clock, s),
                             [s.acceleration, s.energy_rate], args.max_registers),
         "velocity gradient": (lambda r, lanes: density.gradient_kernels(args.precision, images=features["images"],
                                                                         max_registers=r or None,
-                                                                        lanes=lanes).velocity_gradient_list,
+                                                                        lanes=lanes,
+                                                                        prefetch=bool(args.prefetch)).velocity_gradient_list,
                               st.gradient_inputs(s.position, s.velocity, s.density, s.smoothing_length, s),
                               [s.velocity_gradient, s.density_rate], args.gradient_max_registers),
     }

@@ -165,6 +165,8 @@ def main(argv=None) -> int:
     p.add_argument("--lanes", type=int, default=1)
     p.add_argument("--fast-math", action="store_true")
     p.add_argument("--static-kernel", action="store_true", help="cubic spline, 3D, fixed at compile time")
+    p.add_argument("--prefetch", action="store_true",
+                   help="the list loops read their next entry ahead (kernels/neighbor_list.py entry_walk; the CUDA default)")
     args = p.parse_args(argv)
     for path in args.cubins:
         for name, r in sorted(kernel_resources(path).items()):
@@ -175,7 +177,7 @@ def main(argv=None) -> int:
         from sphwarp.kernels import density, momentum_energy
 
         wp.init()
-        kw = dict(lanes=args.lanes, fast_math=args.fast_math)
+        kw = dict(lanes=args.lanes, fast_math=args.fast_math, prefetch=args.prefetch)
         if args.static_kernel:
             kw.update(kernel_type=0, dimension=3)
         for precision in args.precisions.split(","):

@@ -67,6 +67,36 @@ def test_specialised_momentum_list_kernel_fits_twice_the_warps():
     assert cubin_info.max_warps(res["registers"], 256) >= 16
 
 
+def test_prefetch_fits_the_float32_register_caps():
+    """The CUDA defaults in float32 (sphwarp/stepper.py ``cuda_tuning``: 4 lanes, fast math, the
+    momentum loop capped at 80 registers and the gradient loop at 48) with the list loops reading
+    their next entry ahead (kernels/neighbor_list.py ``entry_walk``): the one register more fits,
+    no local-memory frame beyond what the build without prefetch has (the momentum loop none). Read
+    from the sm_90 cubin NVRTC makes (benchmarks/cubin_info.py), no GPU needed."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import cubin_info
+    from sphwarp.kernels import density, momentum_energy
+
+    wp.init()
+    kw = dict(lanes=4, fast_math=True, kernel_type=0, dimension=3)
+    frames = {}
+    for prefetch in (False, True):
+        m = momentum_energy.pair_kernels("float32", art=True, hourglass=False, images=False, xsph=False,
+                                         max_registers=80, prefetch=prefetch, **kw).momentum_energy_list
+        g = density.gradient_kernels("float32", images=False, max_registers=48, prefetch=prefetch,
+                                     **kw).velocity_gradient_list
+        for kernel, cap in ((m, 80), (g, 48)):
+            name = kernel.key.split("__locals__")[-1]
+            res = cubin_info.module_resources(kernel.module, 90)[name]
+            assert res["registers"] <= cap, res
+            frames[name, prefetch] = res.get("frame_bytes", 0)
+    assert frames["momentum_energy_list", True] == 0, frames
+    assert frames["velocity_gradient_list", True] <= frames["velocity_gradient_list", False], frames
+
+
 def test_max_warps_per_multiprocessor():
     """benchmarks/cubin_info.py's occupancy bound: 65,536 registers per multiprocessor, allocated
     per warp in units of 256, whole blocks, at most 64 warps (H100): e.g. 165 registers (168 per
