@@ -317,8 +317,6 @@ def build(precision: str) -> SimpleNamespace:
                            list_stale_warps=list_stale_warps, stale_decision=stale_decision, listed=listed, list_particle=list_particle)
 
 
-
-
 @functools.cache
 def entry_walk(prefetch: bool, precision: str) -> SimpleNamespace:
     """How a list loop walks its column of the list and gathers each neighbour's first packed
