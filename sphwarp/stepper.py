@@ -32,7 +32,7 @@ from sphwarp.kernels import momentum_energy as momentum_kernels
 from sphwarp.kernels import particle as particle_kernels
 from sphwarp.kernels import reorder as reorder_kernels
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
-from sphwarp.neighbors import NeighborGrid
+from sphwarp.neighbors import CellList, NeighborGrid
 from sphwarp.state import Clock, Model, State
 
 
@@ -150,6 +150,19 @@ def cuda_tuning(precision: str = "float32") -> dict:
     return out
 
 
+def reorder_octants() -> bool:
+    """``SPHWARP_REORDER_OCTANTS`` (1: the reorder by cell orders each cell's particles by their
+    octant of it first, 0: by their slots as they are; default 0 until timed on a GPU). With 4 lanes
+    a row, the list loops' neighbour gathers of the 3D bullet at 1e5 touch 10 % fewer cache lines
+    (benchmarks/gather_model.py ``--order cell,octants``: L1 passes a particle, momentum 174 -> 157,
+    velocity gradient 54 -> 49), where the momentum loop is bound by its L1 passes on the H200
+    (benchmarks/RESULTS.md, 2026-12-20b)."""
+    value = os.environ.get("SPHWARP_REORDER_OCTANTS", "").strip()
+    if value not in ("", "0", "1"):
+        raise ValueError(f"environment variable SPHWARP_REORDER_OCTANTS={value!r}: must be 0 or 1")
+    return value == "1"
+
+
 class Stepper:
     """Launches the kernels of one step in the order of the physics."""
 
@@ -240,6 +253,7 @@ class Stepper:
         self.big = 1.0e30  # "no limit" for the dt reduction, representable in float32
         self.k_reorder = reorder_kernels.build(precision)
         self.reordered_at = wp.array([-1], dtype=wp.int64, device=self.device)  # step of the last reorder
+        self.reorder_octants = reorder_octants()  # (any device: the order is the run's, not a CUDA setting)
         self._scratch: dict = {}
 
     def persistent_arrays(self) -> dict[str, wp.array]:
@@ -354,10 +368,34 @@ class Stepper:
         cell order of ``states[0]``'s positions (kernels/reorder.py); ``model.order`` keeps track
         of which particle each slot holds. The arrays themselves are kept (the data is copied back
         into them), so captured CUDA graphs stay valid."""
-        R, m, n, dev = self.k_reorder, self.model, self.n, self.device
+        R, n, dev = self.k_reorder, self.n, self.device
         perm = self._buffer("perm", wp.int32)
+        if self.reorder_octants:  # first by the half-cell octant, so that the cell sort keeps that order in each cell
+            octants = self._octant_cells()
+            octants.build(states[0].position)
+            wp.launch(R.cell_permutation, dim=n, inputs=[octants.cells], outputs=[perm], device=dev)
+            self._permute(states, perm)
         self.grid.build(states[0].position)
         wp.launch(R.cell_permutation, dim=n, inputs=[self.grid.cells], outputs=[perm], device=dev)
+        self._permute(states, perm)
+        self.reordered_at.fill_(step)
+        self.refresh_neighbor_list()  # the list's indices name the old slots
+
+    def _octant_cells(self) -> CellList:
+        """A cell list of 2 x 2 x 2 buckets of half the grid's cell width: a particle's bucket is its
+        octant within its grid cell (the buckets wrap: kernels/cells.py), so its stable counting
+        sort orders the particles by octant, in index order within one."""
+        cl = self._scratch.get("octants")
+        if cl is None:
+            cl = self._scratch["octants"] = CellList((2, 2, 2), 0.5 * self.grid.cell_size, self.n,
+                                                     self.model.precision, self.device)
+        cl.cell_size = 0.5 * self.grid.cell_size
+        return cl
+
+    def _permute(self, states: list[State], perm: wp.array) -> None:
+        """Slot k of every per-particle array of ``states`` and of the model takes what slot
+        ``perm[k]`` held (the flaws' ragged arrays too)."""
+        R, m, n, dev = self.k_reorder, self.model, self.n, self.device
         arrays = [a for st in states for a in st.arrays().values()]
         arrays += [m.mass, m.material_id, m.body_id, m.spacing, m.art_offset, m.constraint_mask, m.constraint_velocity, m.order]
         for arr in arrays:
@@ -375,8 +413,6 @@ class Stepper:
                       outputs=[thresholds], device=dev)
             wp.copy(m.flaw_offsets, offsets)
             wp.copy(m.flaw_thresholds, thresholds)
-        self.reordered_at.fill_(step)
-        self.refresh_neighbor_list()  # the list's indices name the old slots
 
     def _buffer(self, key, dtype, size: int | None = None) -> wp.array:
         size = self.n if size is None else size
