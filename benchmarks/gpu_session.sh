@@ -37,7 +37,7 @@
 #   pf2      (2026-12-20b) with prefetch: kernel_times in both precisions, float32 at blocks of 128 with 72
 #            registers and at 88, float64 with 1 and 4 lanes, the sizes 4e6 and 1.6e7 in both precisions
 #   short    (2026-12-20b, about 2 minutes) the defaults and SPHWARP_PREFETCH=0 at 1e6 in both precisions, 40-step
-#            repeats (for another card), then cells of half the reach and SPHWARP_REORDER_OCTANTS=1 in both
+#            repeats (for another card), then cells of 0.5 and 0.34 of the reach and SPHWARP_REORDER_OCTANTS=1 in both
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -304,8 +304,8 @@ if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20b: the defaults (prefetch) agai
   bench float64_40 70 -- $B40 --precisions float64
   bench float64_prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float64
   bench defaults40b 70 -- $B40 --precisions float32
-  bench half_cells40 70 -- $B40 --precisions float32 --cell-fractions 0.5  # (untimed since the prefetch: 35 % fewer L1 passes by the count)
-  bench float64_half_cells40 70 -- $B40 --precisions float64 --cell-fractions 0.5
+  bench half_cells40 70 -- $B40 --precisions float32 --cell-fractions 0.5,0.34  # (untimed since the prefetch: 35 / 59 % fewer L1 passes by the count)
+  bench float64_half_cells40 70 -- $B40 --precisions float64 --cell-fractions 0.5,0.34
   bench octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float32  # (untimed: 10 % fewer L1 passes by the count)
   bench float64_octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float64
 fi
