@@ -59,8 +59,15 @@ def build(device: str, precision: str, n_target: float, skin: float = 0.0, cell_
     from sphwarp.simulation import Simulation
 
     dx = 1e-3 * (N_AT_1MM / n_target) ** (1.0 / 3.0)
+    # hashed buckets per axis (kernels/cells.py): 128, 256 above 3e6 particles, and more where the target's
+    # cells along its 80 mm would wrap (smaller cells: a wrapped bucket holds the particles of cells far apart,
+    # extra candidates and another list order); the default cells never need more than the first rule gives
+    cells_along = 0.08 / (cell_fraction * 2.0 * 1.3 * (1.0 + skin) * dx)
+    grid_cells = 256 if n_target > 3e6 or cells_along > 128 else 128
+    if cells_along > 256 * 1.05:
+        grid_cells = 512
     sc = load_scenario(SCENARIO, [f"bodies.0.dx={dx!r}", f"bodies.1.dx={dx!r}", f'simulation.precision="{precision}"',
-                                  "sph.grid_cells=256" if n_target > 3e6 else "sph.grid_cells=128",
+                                  f"sph.grid_cells={grid_cells}",
                                   f"sph.neighbor_skin={skin!r}"]
                      + ([f"sph.cell_fraction={cell_fraction!r}"] if cell_fraction != 1.0 else []))
     sim = Simulation(sc, device=device)
