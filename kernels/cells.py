@@ -64,11 +64,13 @@ def padded(count: int) -> int:
     return -(-int(count) // TILE) * TILE
 
 
-#: ids[k] of the cells' own contiguous ``ids``, k >= 0, without Warp's negative-index check and byte-stride
-#: product (about 8 SASS instructions a load): every query reads it at every candidate (the list
-#: build's walk was bound by such integer work: benchmarks/RESULTS.md, "On an H200 at last").
-_LOAD_ID = """
-    return ids.data[k];
+#: ``a[k]`` of a contiguous 1D array, k >= 0, without Warp's negative-index check and byte-stride
+#: product (about 8 SASS instructions a load), for ``wp.func_native``: every query reads the cells'
+#: ``ids`` with it at every candidate (``take``), the list build the candidates' positions and h
+#: (kernels/neighbor_list.py); the build's walk was bound by such integer work
+#: (benchmarks/RESULTS.md, "On an H200 at last").
+LOAD_1D = """
+    return a.data[k];
 """
 
 
@@ -193,13 +195,13 @@ def build(precision: str) -> SimpleNamespace:
         k = cells.start[b]
         return k, k + cells.count[b], after
 
-    @wp.func_native(_LOAD_ID)
-    def load_id(ids: wp.array(dtype=wp.int32), k: int) -> int:
+    @wp.func_native(LOAD_1D)
+    def load_id(a: wp.array(dtype=wp.int32), k: int) -> int:
         ...
 
     @wp.func(module=M)
     def take(cells: Cells, k: int):
-        """The particle at entry k of ``ids``, and the next entry (a native load: ``_LOAD_ID``)."""
+        """The particle at entry k of ``ids``, and the next entry (a native load: ``LOAD_1D``)."""
         return load_id(cells.ids, k), k + 1
 
     @wp.func(module=M)

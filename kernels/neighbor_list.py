@@ -72,12 +72,6 @@ _STORE = """
     reinterpret_cast<int*>(p)[col] = value;
     return value;
 """
-#: ``load(a, k)``: a[k] of a contiguous 1D array, k >= 0, without Warp's negative-index check and
-#: byte-stride product (about 8 SASS instructions a load): the build's walk reads the candidates'
-#: positions at every candidate (the cell list's ids likewise: kernels/cells.py ``take``).
-_LOAD = """
-    return a.data[k];
-"""
 #: ``load_entry(a, row, col)``: a[row, col] of the list (rows contiguous, row, col >= 0), the
 #: list loops' index load without Warp's index checks (``_STORE``).
 _LOAD_ENTRY = """
@@ -116,11 +110,15 @@ def build(precision: str) -> SimpleNamespace:
     def store_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int, value: int) -> int:
         ...
 
-    @wp.func_native(_LOAD)
+    @wp.func_native(_LOAD_ENTRY)
+    def load_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int) -> int:
+        ...
+
+    @wp.func_native(cells.LOAD_1D)
     def load_real(a: wp.array(dtype=Real), k: int) -> Real:
         ...
 
-    @wp.func_native(_LOAD)
+    @wp.func_native(cells.LOAD_1D)
     def load_vec3(a: wp.array(dtype=vec3), k: int) -> vec3:
         ...
 
@@ -206,7 +204,8 @@ def build(precision: str) -> SimpleNamespace:
                 src = capacity - c_skin + m
                 dst = first + m  # dst <= src: moved in rising order, no entry is overwritten unread
                 if dst != src:
-                    nbr[dst >> shift, column + (dst & mask)] = nbr[src >> shift, column + (src & mask)]
+                    store_entry(nbr, dst >> shift, column + (dst & mask),
+                                load_entry(nbr, src >> shift, column + (src & mask)))
         count[tid] = c
         owner[tid] = i
         x_ref[i] = xi
@@ -308,10 +307,6 @@ def build(precision: str) -> SimpleNamespace:
             motion[3 + k] = Real(-BIG)
         motion[6] = Real(0.0)
         motion[7] = Real(0.0)
-
-    @wp.func_native(_LOAD_ENTRY)
-    def load_entry(a: wp.array2d(dtype=wp.int32), row: int, col: int) -> int:
-        ...
 
     return SimpleNamespace(build_neighbor_list=build_neighbor_list, list_stale=list_stale, load_entry=load_entry,
                            list_stale_warps=list_stale_warps, stale_decision=stale_decision, listed=listed, list_particle=list_particle)
