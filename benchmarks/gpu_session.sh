@@ -37,7 +37,8 @@
 #   pf2      (2026-12-20b) with prefetch: kernel_times in both precisions, float32 at blocks of 128 with 72
 #            registers and at 88, float64 with 1 and 4 lanes, the sizes 4e6 and 1.6e7 in both precisions
 #   short    (2026-12-20b, about 2 minutes) the defaults and SPHWARP_PREFETCH=0 at 1e6 in both precisions, 40-step
-#            repeats (for another card), then cells of 0.5 and 0.34 of the reach and SPHWARP_REORDER_OCTANTS=1 in both
+#            repeats (for another card), then cells of 0.5 and 0.34 of the reach and SPHWARP_REORDER_OCTANTS=1 in both,
+#            the CUDA tests of the list and the walk
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -308,6 +309,14 @@ if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20b: the defaults (prefetch) agai
   bench float64_half_cells40 70 -- $B40 --precisions float64 --cell-fractions 0.5,0.34
   bench octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float32  # (untimed: 10 % fewer L1 passes by the count)
   bench float64_octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float64
+  bench float64_cells034_lanes4 70 SPHWARP_LIST_LANES=4 -- $B40 --precisions float64 --cell-fractions 0.34
+  t=$(( $(left) - 10 )); (( t > 120 )) && t=120
+  if (( t > 40 )); then  # d89d7e9's list build (the skin move by the native entry load) and the walk, on CUDA
+    log "start CUDA tests of the list and the walk (limit $t s)"
+    timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
+      -k "cuda and (list or skin or prefetch)" > "$R/pytest_list.log" 2>&1
+    log "end CUDA tests rc=$?"; tail -3 "$R/pytest_list.log"
+  fi
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150

@@ -179,7 +179,7 @@ class FragmentFinder:
         (see :class:`~sphwarp.neighbors.NeighborGrid`).
     """
 
-    def __init__(self, n: int, dimension: int, precision: str, device, grid_cells: int = 128):
+    def __init__(self, n: int, dimension: int, precision: str, device, grid_cells: int | tuple[int, int, int] = 128):
         self.n, self.dimension, self.precision = n, dimension, precision
         self.device = wp.get_device(device)
         self.kernels = fragment_kernels.build(precision)
@@ -232,7 +232,9 @@ def _finder_for(sim) -> FragmentFinder:
     """One FragmentFinder per Simulation, kept as long as the simulation lives."""
     finder = _finders.get(sim)
     if finder is None or finder.n != sim.n_particles:
-        grid_cells = getattr(getattr(sim, "config", None), "grid_cells", 128)
+        # the run's own bucket box (its grid may be sized to the particles: sphwarp/neighbors.py auto_dims)
+        grid = getattr(getattr(sim, "stepper", None), "grid", None)
+        grid_cells = grid.cell_list.dims if grid is not None else 128
         finder = FragmentFinder(sim.n_particles, sim.dimension, sim.precision, sim.device, grid_cells)
         _finders[sim] = finder
     return finder

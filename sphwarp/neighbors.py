@@ -3,9 +3,11 @@ a device flag asks for it) and, built from it once per rate evaluation, a stored
 (kernels/neighbor_list.py) that the pair loops share. :class:`CellList` holds the cells' arrays
 and launches their build; :class:`NeighborGrid` the list around it.
 
-The cell size equals the search radius 2 h_max, so a query scans 3^d cells. The cells are
-hashed into a box whose dimensions are chosen per problem dimension: a 1D rod gets all its
-buckets along x instead of 128 cells hashed over and over.
+The cell size equals the search radius 2 h_max (times ``sph.cell_fraction``), so a query scans
+3^d cells. The cells are hashed into a box of buckets in the shape of the particles' bounding
+box at the start (:func:`auto_dims`): a rod gets its buckets along its length, a plate across
+it, and a large run more of them, instead of one cube of 128^3 for every run (``sph.grid_cells``
+still gives that cube: a 1D run its cells along x, a 2D run a square of as many).
 
 The list has a fixed capacity per particle (``nbr`` is a (capacity, N) int32 array, 4 bytes
 per entry; with ``lanes`` threads per row, kernels/lanes.py, a (capacity / lanes, lanes N) array
@@ -137,13 +139,42 @@ class CellList:
                       outputs=[self.ids], device=dev)
 
 
+#: The auto-sized bucket box (:func:`auto_dims`): its buckets, at least ``AUTO_MIN_BUCKETS`` (128^3,
+#: the fixed default before) and ``AUTO_BUCKETS_PER_PARTICLE`` a particle (a bucket costs 8 bytes,
+#: its count and start).
+AUTO_MIN_BUCKETS = 2 ** 21
+AUTO_BUCKETS_PER_PARTICLE = 4
+
+
+def auto_dims(dimension: int, extent, cell_size: float, n: int) -> tuple[int, int, int]:
+    """Buckets per axis of the hashed cell box for ``n`` particles whose bounding box measures
+    ``extent`` (m, per axis; the first ``dimension`` axes count) with cells of ``cell_size``:
+    max(``AUTO_MIN_BUCKETS``, ``AUTO_BUCKETS_PER_PARTICLE`` n) buckets in a box of the particles'
+    shape (their bounding box and a cell on each side, scaled alike along every axis). Where the
+    particles' cells are fewer, each has a bucket of its own and the spare buckets give them room
+    to spread before cells far apart share one; where they are more (cells of a particle or less,
+    a mostly empty bounding box), far-apart cells share buckets from the start: extra candidates
+    for a query, the same neighbours (kernels/cells.py). Axes beyond ``dimension`` get one bucket.
+
+    A fixed cube of buckets (``sph.grid_cells``) wraps a long body many times over along its
+    length, and gives a compact one room it does not need."""
+    if not (cell_size > 0.0) or not math.isfinite(cell_size):
+        raise ValueError(f"the cell width must be positive and finite, got {cell_size!r}")
+    cells = [max(float(extent[a]), 0.0) / cell_size + 2.0 for a in range(dimension)]
+    budget = max(AUTO_MIN_BUCKETS, AUTO_BUCKETS_PER_PARTICLE * int(n))
+    scale = (budget / math.prod(cells)) ** (1.0 / dimension)
+    dims = [max(1, int(c * scale)) for c in cells] + [1] * (3 - dimension)
+    return dims[0], dims[1], dims[2]
+
+
 class NeighborGrid:
     """A cell list for particle positions (a ``wp.array`` of 3-vectors) and its neighbour list.
 
     Args:
         dimension: 1, 2 or 3.
         cell_size: the grid's cell width in m (the search radius).
-        grid_cells: cells per axis in 3D; 1D uses grid_cells^3 along x, 2D grid_cells^1.5 per axis.
+        grid_cells: cells per axis in 3D; 1D uses grid_cells^3 along x, 2D grid_cells^1.5 per axis;
+            or the buckets per axis (x, y, z) as a tuple (:func:`auto_dims`).
         n: number of particles.
         precision: "float32" or "float64" (the grid's coordinate type).
         list_capacity: neighbours stored per particle (0: no list, loops scan the grid).
@@ -158,10 +189,13 @@ class NeighborGrid:
             the 10-15 % those timings vary by).
     """
 
-    def __init__(self, dimension: int, cell_size: float, grid_cells: int, n: int, precision: str, device,
-                 list_capacity: int = 0, skin: float = 0.0, lanes: int = 1, support_first: bool | None = None):
-        total = grid_cells ** 3
-        if dimension == 1:
+    def __init__(self, dimension: int, cell_size: float, grid_cells: int | tuple[int, int, int], n: int,
+                 precision: str, device, list_capacity: int = 0, skin: float = 0.0, lanes: int = 1,
+                 support_first: bool | None = None):
+        total = grid_cells ** 3 if isinstance(grid_cells, int) else 0
+        if not isinstance(grid_cells, int):
+            dims = tuple(int(d) for d in grid_cells)
+        elif dimension == 1:
             dims = (total, 1, 1)
         elif dimension == 2:
             side = int(round(total ** 0.5))

@@ -154,7 +154,9 @@ class SPHConfig(_Model):
     adaptive_h: bool = F(False, "-", "update h = h_factor (m/rho)^(1/d) each step")
     alpha: float = F(1.0, "-", "Monaghan artificial viscosity, linear term", ge=0)
     beta: float = F(2.0, "-", "Monaghan artificial viscosity, quadratic term", ge=0)
-    grid_cells: int = F(128, "cells", "cell-list buckets per axis (cells are hashed into a box of this many per axis)", ge=8)
+    grid_cells: int = F(0, "cells", "cell-list buckets per axis (cells are hashed into a box of this many per axis; "
+                        "at least 8); 0: max(128^3, 4 a particle) buckets in the shape of the particles' bounding box "
+                        "at the start (sphwarp/neighbors.py auto_dims)", ge=0)
     cell_fraction: float = F(1.0, "-", "cell size as a fraction of the search radius 2 h_max (1 + skin): "
                              "smaller cells order the particles in memory, and the neighbour lists' entries, more "
                              "finely (fewer cache lines per gather on a GPU: benchmarks/gather_model.py) for more "
@@ -178,6 +180,12 @@ class SPHConfig(_Model):
     xsph: float = F(0.0, "-", "XSPH factor epsilon (Monaghan 1989): particles move with v + epsilon sum_j "
                     "m_j/rhobar_ij (v_j - v_i) W_ij, the momentum and energy equations keep v (0: off; PySPH's "
                     "rings example, after Gray, Monaghan & Swift 2001, uses 0.5)", ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _check_grid(self) -> SPHConfig:
+        if 0 < self.grid_cells < 8:
+            _fail(("grid_cells", f"grid_cells ({self.grid_cells}) must be 0 (sized to the particles) or at least 8"))
+        return self
 
 
 # -------------------------------------------------------------------------------- materials

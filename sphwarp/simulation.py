@@ -146,7 +146,7 @@ class Simulation:
             artificial_stress=sph.artificial_stress if solid else 0.0,
             artificial_stress_exponent=sph.artificial_stress_exponent,
             damage=bool(self.flaws.thresholds.size > 0), reorder_interval=sph.reorder_interval,
-            neighbor_skin=sph.neighbor_skin, cell_fraction=sph.cell_fraction,
+            neighbor_skin=sph.neighbor_skin, cell_fraction=sph.cell_fraction, domain_extent=self._extent0,
             dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
         self.clock = Clock(self.precision, self.device)
@@ -221,6 +221,7 @@ class Simulation:
         state.smoothing_length.assign(data["h"].astype(fdt))
         self.state = state
         self._h_max0 = float(data["h"].max())
+        self._extent0 = tuple(float(e) for e in np.ptp(data["x"], axis=0))  # (the cell list's auto-sized box)
 
     def _art_offset(self, lattice: str) -> float:
         """The consistent artificial stress's lattice weight c for bodies of ``lattice`` (0 in

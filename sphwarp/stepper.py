@@ -32,7 +32,7 @@ from sphwarp.kernels import momentum_energy as momentum_kernels
 from sphwarp.kernels import particle as particle_kernels
 from sphwarp.kernels import reorder as reorder_kernels
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
-from sphwarp.neighbors import CellList, NeighborGrid
+from sphwarp.neighbors import CellList, NeighborGrid, auto_dims
 from sphwarp.state import Clock, Model, State
 
 
@@ -49,7 +49,8 @@ class StepperConfig:
     av_beta: float = 2.0
     av_eta2: float = 0.01
     cfl: float = 0.3
-    grid_cells: int = 128
+    grid_cells: int = 128  # hashed buckets per axis (0: sphwarp/neighbors.py auto_dims from domain_extent)
+    domain_extent: tuple[float, float, float] | None = None  # the particles' bounding box at the start (m)
     dt_max: float = 1.0e30
     strength: bool = False  # evolve S (some material has a shear modulus)
     gradient_correction: bool = False  # Randles-Libersky corrected velocity gradient
@@ -217,8 +218,12 @@ class Stepper:
         if config.neighbor_list:
             capacity = NeighborGrid.initial_capacity(config.dimension, config.h_factor * (1.0 + config.neighbor_skin))
             skin = config.neighbor_skin * 2.0 * h_max
-        self.grid = NeighborGrid(config.dimension, config.cell_fraction * (2.0 * h_max + skin), config.grid_cells, n,
-                                 precision, self.device,
+        cell_size = config.cell_fraction * (2.0 * h_max + skin)
+        buckets = config.grid_cells
+        if buckets == 0:  # sized to the particles' box (128 per axis where the box is not known)
+            buckets = 128 if config.domain_extent is None else auto_dims(config.dimension, config.domain_extent,
+                                                                          cell_size, n)
+        self.grid = NeighborGrid(config.dimension, cell_size, buckets, n, precision, self.device,
                                  list_capacity=capacity, skin=skin, lanes=self.lanes)
         self.h_max = wp.array([h_max], dtype=T.Real, device=self.device)
         # Scratch: the predicted fields the rates are evaluated at, and the pair loops' per-particle inputs.

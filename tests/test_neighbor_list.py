@@ -10,6 +10,8 @@
   up and not before, and a run with it matches rebuilding every step to round-off.
 """
 
+import tomllib
+
 import numpy as np
 import pytest
 import warp as wp
@@ -99,6 +101,84 @@ def particle_order(g: NeighborGrid, n: int, device) -> np.ndarray:
     """The cells' point ids in order (kernels/cells.py ``point_id``): the particle each list
     column belongs to."""
     return g.cell_list.ids.numpy()
+
+
+@pytest.mark.parametrize("dimension, extent, width, n", [
+    (1, (0.3, 0.0, 0.0), 1.0e-3, 600), (2, (0.1, 0.04, 0.0), 2.9e-3, 13088), (3, (0.01, 0.01, 0.05), 1.0e-3, 100),
+    (3, (0.08, 0.03, 0.03), 2.0e-4, 1_000_000), (3, (0.3, 0.3, 0.3), 2.0e-4, 2_000_000)])
+def test_auto_dims_a_bucket_a_cell_within_the_budget(dimension, extent, width, n):
+    """auto_dims: at most max(2^21, 4 n) buckets, at least half of them (the budget is used), in
+    the shape of the particles' box; where the box's cells fit that budget, every cell of the
+    bounding box has a bucket of its own (no two of its cells hash together). The last two cases
+    do not fit (cells of a quarter of a lattice spacing, a mostly empty box)."""
+    from sphwarp.neighbors import AUTO_BUCKETS_PER_PARTICLE, AUTO_MIN_BUCKETS, auto_dims
+
+    dims = auto_dims(dimension, extent, width, n)
+    budget = max(AUTO_MIN_BUCKETS, AUTO_BUCKETS_PER_PARTICLE * n)
+    total = int(np.prod(dims))
+    assert dims[dimension:] == (1,) * (3 - dimension) and min(dims) >= 1
+    assert budget / 2 <= total <= budget
+    cells = [int(np.ceil(extent[a] / width)) + 1 for a in range(dimension)]  # cells a box of extent can touch
+    fits = np.prod([c + 1.0 for c in cells]) <= budget
+    assert fits == (n < 1_000_000)
+    if fits:
+        assert all(dims[a] >= cells[a] for a in range(dimension)), (dims, cells)
+    ratio = [dims[a] / (extent[a] / width + 2.0) for a in range(dimension)]  # the box's shape, scaled alike
+    assert max(ratio) / min(ratio) < 1.0 + 2.0 / min(dims[:dimension]), ratio
+    with pytest.raises(ValueError, match="cell width"):
+        auto_dims(dimension, extent, 0.0, n)
+
+
+@pytest.mark.parametrize("dimension", [1, 2, 3])
+def test_list_with_auto_or_aliased_buckets(rng, dimension, precision, device):
+    """The list from an auto-sized bucket box (sphwarp/neighbors.py auto_dims) is the list of the
+    fixed box of 8^3 buckets, row for row and entry for entry (no cell of the particles shares a bucket in either:
+    the same visiting order); from a box of 2 buckets an axis, where cells far apart share
+    buckets, it holds the same neighbours, each once (particles at negative coordinates too: the
+    hash's wrap)."""
+    from sphwarp.neighbors import auto_dims
+
+    T = real_types(precision)
+    x, h = random_system(rng, dimension)
+    x[:, :dimension] -= 0.02
+    x = x.astype(T.np_dtype).astype(np.float64)
+    h = h.astype(T.np_dtype).astype(np.float64)
+    n = len(x)
+    r = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    want = (r < h[:, None] + h[None, :]) & (r > 0.0)
+    xa = wp.array(x.astype(T.np_dtype), dtype=T.vec3, device=device)
+    ha = wp.array(h.astype(T.np_dtype), dtype=T.Real, device=device)
+    hmax = wp.array([h.max()], dtype=T.Real, device=device)
+    width = 2.0 * h.max()
+    aliased = (2,) * dimension + (1,) * (3 - dimension)
+    tables = {}
+    for name, dims in (("auto", auto_dims(dimension, np.ptp(x, axis=0), width, n)), ("cube", 8), ("aliased", aliased)):
+        g = NeighborGrid(dimension, width, dims, n, precision, device, list_capacity=n)
+        assert name != "auto" or g.cell_list.ncells >= 2 ** 20
+        g.build(xa)
+        g.build_list(xa, ha, hmax)
+        order, counts, nbr = particle_order(g, n, device), g.counts(), g.table()
+        for tid, i in enumerate(order):
+            listed = nbr[: counts[tid], tid]
+            assert len(set(listed)) == len(listed), (name, "a neighbour listed twice")
+            assert set(listed) == set(np.flatnonzero(want[i])), (name, i)
+        tables[name] = {int(i): nbr[: counts[tid], tid].tolist() for tid, i in enumerate(order)}
+    assert tables["auto"] == tables["cube"]  # (the rows' own order follows the buckets': not compared)
+
+
+def test_simulation_sizes_its_buckets_to_the_particles():
+    """A scenario's default sph.grid_cells = 0 gives the stepper's cell list auto_dims of the
+    particles' initial box; an explicit value a cube of it (3D)."""
+    from sphwarp.neighbors import auto_dims
+
+    sim = Simulation.from_dict(tomllib.loads(COLLIDE), device="cpu")
+    g = sim.stepper.grid
+    x = sim.field("position")
+    assert g.cell_list.dims == auto_dims(2, np.ptp(x, axis=0), g.cell_size, sim.n_particles)
+    assert g.cell_list.dims[1] > 1 and g.cell_list.dims[2] == 1
+    data = tomllib.loads(COLLIDE)
+    data["sph"]["grid_cells"] = 16
+    assert Simulation.from_dict(data, device="cpu").stepper.grid.cell_list.dims == (64, 64, 1)
 
 
 def test_lattice_estimate():

@@ -82,7 +82,7 @@ def test_defaults_filled(tmp_path):
     assert s.simulation.seed == 0 and s.simulation.max_steps is None and s.simulation.dt_initial is None
     assert s.simulation.name == "scen"
     assert s.sph == sc.SPHConfig()
-    assert (s.sph.kernel, s.sph.h_factor, s.sph.density, s.sph.grid_cells) == ("cubic_spline", 1.3, "continuity", 128)
+    assert (s.sph.kernel, s.sph.h_factor, s.sph.density, s.sph.grid_cells) == ("cubic_spline", 1.3, "continuity", 0)
     body = s.bodies[0]
     assert body.name == "body0" and body.lattice == "cubic" and body.density is None
     assert body.internal_energy == 0.0
@@ -219,6 +219,15 @@ def test_unknown_keys_everywhere(tmp_path):
     assert "did you mean 'yield_stress'" in problem(err, "materials.x.yeild_stress").message
     assert "did you mean 'radius'" in problem(err, "bodies.0.shape.raduis").message
     assert problem(err, "bodies.0.shape.radius").message == "required key missing"
+
+
+def test_grid_cells_zero_or_at_least_8(tmp_path):
+    """sph.grid_cells: 0 sizes the bucket box to the particles (sphwarp/neighbors.py auto_dims),
+    else a cube of that many a side, at least 8; 1-7 and negative values name the key."""
+    assert load_scenario(write(tmp_path, MINIMAL), ["sph.grid_cells=8"]).sph.grid_cells == 8
+    for bad, says in ((4, "must be 0 (sized to the particles) or at least 8"), (-1, "greater than or equal to 0")):
+        err = error_of(tmp_path, MINIMAL, [f"sph.grid_cells={bad}"])
+        assert says in problem(err, "sph.grid_cells").message, err
 
 
 def test_wrong_type(tmp_path):
