@@ -36,9 +36,9 @@
 #            of the list and the walk, bench_neighbours of HEAD and head_pkg
 #   pf2      (2026-12-20b) with prefetch: kernel_times in both precisions, float32 at blocks of 128 with 72
 #            registers and at 88, float64 with 1 and 4 lanes, the sizes 4e6 and 1.6e7 in both precisions
-#   short    (2026-12-20b, about 2 minutes) the defaults and SPHWARP_PREFETCH=0 at 1e6 in both precisions, 40-step
-#            repeats (for another card), then cells of 0.5 and 0.34 of the reach and SPHWARP_REORDER_OCTANTS=1 in both,
-#            the CUDA tests of the list and the walk
+#   short    (2026-12-20c, 6-9 minutes) 40-step repeats at 1e6: the defaults, cells of 0.5 and 0.34 of the reach, in
+#            float32 then float64 (and float64 at 0.34 with 4 lanes), the CUDA tests of the list and the walk, then
+#            SPHWARP_REORDER_OCTANTS=1, the defaults again, SPHWARP_PREFETCH=0, float64's octants
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -298,25 +298,24 @@ if [[ +$mode+ == *+pf2+* ]]; then  # 2026-12-20b: prefetch 1 in both precisions:
   bench pf1_sizes64 150 -- --sizes 4e6,1.6e7 --precisions float64 --steps 10 --repeats 3
   unset SPHWARP_PREFETCH
 fi
-if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20b: the defaults (prefetch) against no prefetch, both precisions, 40-step repeats
+if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20c, most wanted first: the defaults, smaller cells, the CUDA tests of the list
   B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 5"
   bench defaults40 70 -- $B40 --precisions float32
-  bench prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float32
+  bench half_cells40 80 -- $B40 --precisions float32 --cell-fractions 0.5,0.34  # (untimed since the prefetch: 35 / 59 % fewer L1 passes by the count)
   bench float64_40 70 -- $B40 --precisions float64
-  bench float64_prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float64
-  bench defaults40b 70 -- $B40 --precisions float32
-  bench half_cells40 70 -- $B40 --precisions float32 --cell-fractions 0.5,0.34  # (untimed since the prefetch: 35 / 59 % fewer L1 passes by the count)
-  bench float64_half_cells40 70 -- $B40 --precisions float64 --cell-fractions 0.5,0.34
-  bench octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float32  # (untimed: 10 % fewer L1 passes by the count)
-  bench float64_octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float64
+  bench float64_half_cells40 80 -- $B40 --precisions float64 --cell-fractions 0.5,0.34
   bench float64_cells034_lanes4 70 SPHWARP_LIST_LANES=4 -- $B40 --precisions float64 --cell-fractions 0.34
   t=$(( $(left) - 10 )); (( t > 120 )) && t=120
-  if (( t > 40 )); then  # d89d7e9's list build (the skin move by the native entry load) and the walk, on CUDA
+  if (( t > 40 )); then  # the list build (d89d7e9: the skin move by the native entry load; 6e0e571: auto-sized buckets), the walk
     log "start CUDA tests of the list and the walk (limit $t s)"
     timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
       -k "cuda and (list or skin or prefetch)" > "$R/pytest_list.log" 2>&1
     log "end CUDA tests rc=$?"; tail -3 "$R/pytest_list.log"
   fi
+  bench octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float32  # (untimed: 10 % fewer L1 passes by the count)
+  bench defaults40b 70 -- $B40 --precisions float32
+  bench prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float32
+  bench float64_octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float64
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150
