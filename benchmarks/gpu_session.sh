@@ -37,7 +37,8 @@
 #   pf2      (2026-12-20b) with prefetch: kernel_times in both precisions, float32 at blocks of 128 with 72
 #            registers and at 88, float64 with 1 and 4 lanes, the sizes 4e6 and 1.6e7 in both precisions
 #   short    (2026-12-20c, 6-9 minutes) 40-step repeats at 1e6: the defaults, cells of 0.5 and 0.34 of the reach, in
-#            float32 then float64 (and float64 at 0.34 with 4 lanes), the CUDA tests of the list and the walk, then
+#            float32 then float64 (and float64 at 0.34 with 4 lanes), the CUDA tests of the list and the walk, forced
+#            list builds against head_pkg (prepare_baseline.sh 996c9a2 head_pkg: before the runs of cells), then
 #            SPHWARP_REORDER_OCTANTS=1, the defaults again, SPHWARP_PREFETCH=0, float64's octants
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
@@ -85,8 +86,8 @@ bench() {
   env "${envs[@]}" PYTHONPATH="$pp" timeout "$t" python3 "$script" --devices "${SESSION_DEVICE:-cuda:0}" "$@" --out "$R/$name.json" > "$R/$name.log" 2>&1
   log "end $name rc=$?"; grep -E "^\|" "$R/$name.log" | tail -2
 }
-# neighbours_vs_head ROUNDS MIN_LEFT: bench_neighbours (forced list builds at SESSION_SIZE) of HEAD and of
-# baseline_src/head_pkg, alternated ROUNDS times while more than MIN_LEFT seconds are left
+# neighbours_vs_head ROUNDS MIN_LEFT [ARGS]: bench_neighbours (forced list builds at SESSION_SIZE; ARGS: more
+# arguments) of HEAD and of baseline_src/head_pkg, alternated ROUNDS times while more than MIN_LEFT seconds are left
 neighbours_vs_head() {
   local round pkg tag pp
   for (( round = 0; round < $1; round++ )); do
@@ -96,8 +97,8 @@ neighbours_vs_head() {
       tag=$([[ $pkg == . ]] && echo new || echo old); pp=/root/site; [[ $tag == old ]] && pp=$PWD/$pkg:/root/site
       log "start neighbours $tag"
       PYTHONPATH=$pp timeout 60 python3 $pkg/benchmarks/bench_neighbours.py --device ${SESSION_DEVICE:-cuda:0} \
-        --size ${SESSION_SIZE:-1e6} --repeats 7 > "$R/neighbours_${tag}_$round.log" 2>&1
-      log "end neighbours $tag rc=$?"; tail -1 "$R/neighbours_${tag}_$round.log"
+        --size ${SESSION_SIZE:-1e6} --repeats 7 ${3:-} > "$R/neighbours_${tag}_$round.log" 2>&1
+      log "end neighbours $tag rc=$?"; grep "list build" "$R/neighbours_${tag}_$round.log" | tail -2
     done
   done
 }
@@ -312,6 +313,8 @@ if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20c, most wanted first: the defau
       -k "cuda and (list or skin or prefetch)" > "$R/pytest_list.log" 2>&1
     log "end CUDA tests rc=$?"; tail -3 "$R/pytest_list.log"
   fi
+  # the queries' runs of cells (a row's cells one range of ids) against head_pkg (996c9a2: a cell at a time)
+  neighbours_vs_head 2 90 "--cell-fractions 1,0.34"
   bench octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float32  # (untimed: 10 % fewer L1 passes by the count)
   bench defaults40b 70 -- $B40 --precisions float32
   bench prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float32

@@ -14,7 +14,9 @@ neighbours in the same order: cell coordinates floor(x / w) per axis, wrapped in
 ``dims`` cells (a hashed grid: far-apart cells share a bucket, which only adds candidates); a
 query of radius r visits the cells from floor((p - r)/w) to floor((p + r)/w) per axis (at most
 ``dims`` along an axis), z slowest, x fastest; within a cell the particles come in rising index
-order (what the hash grid's stable radix sort gives).
+order (what the hash grid's stable radix sort gives). The cells of a row (along x) that a query
+visits have consecutive buckets, so ``next_cell`` hands them out as one range of the sorted ids:
+the same particles in the same order, one loop a row.
 
 The build (sphwarp/neighbors.py ``CellList.build``, in order; d = dims[0] dims[1] dims[2] cells, n particles):
 1. ``clear_cells`` (n threads): the counts of the cells the particles were in at the last build
@@ -152,16 +154,12 @@ def build(precision: str) -> SimpleNamespace:
         return c[2] <= hi[2] and lo[0] <= hi[0] and lo[1] <= hi[1]
 
     @wp.func(module=M)
-    def box_next(c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i) -> wp.vec3i:
-        """The cell after c in the box [lo, hi]: x fastest, then y, then z."""
-        n = c
-        n[0] = n[0] + 1
-        if n[0] > hi[0]:
-            n[0] = lo[0]
-            n[1] = n[1] + 1
-            if n[1] > hi[1]:
-                n[1] = lo[1]
-                n[2] = n[2] + 1
+    def row_after(c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i) -> wp.vec3i:
+        """The first cell of the row after c's in the box [lo, hi]: y, then z (x is a run)."""
+        n = wp.vec3i(lo[0], c[1] + 1, c[2])
+        if n[1] > hi[1]:
+            n[1] = lo[1]
+            n[2] = c[2] + 1
         return n
 
     @wp.func(module=M)
@@ -185,15 +183,48 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.func(module=M)
     def next_cell(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i, p: vec3, radius: Real):
-        """The entries [k, e) of ``ids`` in cell c of a query of ``radius`` around p (none where
-        the cell lies beyond the radius: in 3D 6.4 of the 27 cells around a point, on average,
-        with cells of the radius, so a quarter of the candidates), and the cell after c."""
-        after = box_next(c, lo, hi)
-        if beyond(cells, c, lo, hi, p, radius):
+        """The entries [k, e) of ``ids`` of the next run of cells of a query of ``radius`` around
+        p, and the cell to go on from. A run: from cell c along x, the cells of c's row that do
+        not lie beyond the radius (an interval of the row: a cell's distance to p along x falls,
+        then rises; in 3D 6.4 of the 27 cells around a point lie beyond it, on average, with
+        cells of the radius), up to the bucket box's edge along x, where the buckets wrap from
+        dims[0] - 1 to 0 (the row goes on at the next call). A run's buckets are consecutive, so
+        its particles are one range of ``ids``: the particles the cells hold one after another,
+        in the same order, for one loop over a range (9 in 3D with cells of the radius, 49 with
+        cells of a third of it) instead of one a cell (27, 343)."""
+        x0 = c[0]
+        while x0 <= hi[0]:
+            if not beyond(cells, wp.vec3i(x0, c[1], c[2]), lo, hi, p, radius):
+                break
+            x0 += 1
+        after = row_after(c, lo, hi)
+        if x0 > hi[0]:
             return 0, 0, after
-        b = cell_at(cells, c[0], c[1], c[2])
-        k = cells.start[b]
-        return k, k + cells.count[b], after
+        x1 = hi[0]
+        while x1 > x0:
+            if not beyond(cells, wp.vec3i(x1, c[1], c[2]), lo, hi, p, radius):
+                break
+            x1 -= 1
+        nx = cells.dims[0]
+        w0 = wrap(x0, nx)
+        if w0 + (x1 - x0) >= nx:  # the buckets wrap inside the run: up to the edge now, the rest next
+            x1 = x0 + (nx - 1 - w0)
+            after = wp.vec3i(x1 + 1, c[1], c[2])
+        b0 = cell_at(cells, x0, c[1], c[2])
+        b1 = b0 + (x1 - x0)
+        # the run's first and last buckets that hold particles (an empty tile's starts are not written)
+        while b0 < b1:
+            if cells.count[b0] != 0:
+                break
+            b0 += 1
+        while b1 > b0:
+            if cells.count[b1] != 0:
+                break
+            b1 -= 1
+        e = cells.count[b1]
+        if e == 0:
+            return 0, 0, after
+        return cells.start[b0], cells.start[b1] + e, after
 
     @wp.func_native(LOAD_1D)
     def load_id(a: wp.array(dtype=wp.int32), k: int) -> int:
