@@ -97,6 +97,10 @@ def motion_reset() -> list[float]:
     return [BIG] * 3 + [-BIG] * 3 + [0.0, 0.0]
 
 
+#: Registers per thread of the list build on CUDA, by precision (``__maxnreg__``; absent: uncapped).
+LIST_BUILD_REGISTERS = {"float32": 48}
+
+
 @functools.cache
 def build(precision: str) -> SimpleNamespace:
     T = real_types(precision)
@@ -140,7 +144,9 @@ def build(precision: str) -> SimpleNamespace:
             return CL.point_id(grid, tid)
         return owner[tid]
 
-    @wp.kernel(module=M)
+    # float32: 48 registers, no spill, 5 blocks of 256 threads a multiprocessor (50 uncapped since the
+    # queries' runs of cells, 4 blocks); float64 takes 72 uncapped (spills at 64)
+    @wp.kernel(module=M, cuda_max_registers=LIST_BUILD_REGISTERS.get(precision))
     def build_neighbor_list(grid: Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
                             h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32), lanes: int,
                             support_first: int,

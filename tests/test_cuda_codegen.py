@@ -99,6 +99,27 @@ def test_prefetch_fits_the_float32_register_caps():
     assert frames["velocity_gradient_list", True] <= frames["velocity_gradient_list", False] + 8, frames
 
 
+def test_list_build_keeps_five_blocks_in_float32():
+    """The list build in float32 (kernels/neighbor_list.py ``LIST_BUILD_REGISTERS``) fits 48
+    registers with no local-memory frame: five blocks of 256 threads a multiprocessor, as before
+    the queries' runs of cells (kernels/cells.py ``next_cell``), which take it to 50 uncapped;
+    float64, uncapped, has no frame either. Read from the sm_90 cubin NVRTC makes, no GPU needed."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import cubin_info
+    from sphwarp.kernels import neighbor_list
+
+    wp.init()
+    for precision in ("float32", "float64"):
+        kernel = neighbor_list.build(precision).build_neighbor_list
+        res = cubin_info.module_resources(kernel.module, 90)["build_neighbor_list"]
+        assert res.get("frame_bytes", 0) == 0, (precision, res)
+        if precision == "float32":
+            assert res["registers"] <= 48 and cubin_info.max_warps(res["registers"], 256) == 40, res
+
+
 def test_max_warps_per_multiprocessor():
     """benchmarks/cubin_info.py's occupancy bound: 65,536 registers per multiprocessor, allocated
     per warp in units of 256, whole blocks, at most 64 warps (H100): e.g. 165 registers (168 per
