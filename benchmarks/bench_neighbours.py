@@ -1,6 +1,7 @@
 """Time the neighbour search of the benchmark scenario: the hash-grid build, a forced list build
 and the skin check of a live list (``NeighborGrid``), each the median of ``--repeats`` calls with
-the device synchronised around it, after one untimed step (compilation, a valid list).
+the device synchronised around it, after one untimed step (compilation, a valid list); and count
+the candidates a list-build query visits per particle, against the neighbours it lists.
 
     python benchmarks/bench_neighbours.py --device cpu --size 1e4
     python benchmarks/bench_neighbours.py --device cuda:0 --size 1e6 --cell-fractions 1,0.5
@@ -31,6 +32,36 @@ def timed(device, fn, repeats: int) -> float:
         wp.synchronize_device(device)
         out.append(1e3 * (time.perf_counter() - t0))
     return statistics.median(out)
+
+
+def candidates_per_query(grid, x, radius: float, precision: str, device) -> float:
+    """Mean number of particles a query of ``radius`` (the list build's: 2 h_max + skin) visits."""
+    import numpy as np
+
+    from sphwarp.kernels import cells
+
+    CL = cells.build(precision)
+    Real = wp.float32 if precision == "float32" else wp.float64
+    key = f"bench_neighbours_candidates_{precision}"
+    kernel = _CANDIDATES.get(key)
+    if kernel is None:
+        @wp.kernel(module=key)
+        def count_candidates(g: CL.Cells, x: wp.array(dtype=x.dtype), radius: Real, out: wp.array(dtype=wp.int32)):
+            i = wp.tid()
+            n = int(0)
+            qc, qlo, qhi = CL.query_box(g, x[i], radius)
+            while CL.box_more(qc, qlo, qhi):
+                qk, qe, qc = CL.next_cell(g, qc, qlo, qhi, x[i], radius)
+                n += qe - qk
+            out[i] = n
+
+        kernel = _CANDIDATES[key] = count_candidates
+    out = wp.zeros(x.shape[0], dtype=wp.int32, device=device)
+    wp.launch(kernel, dim=x.shape[0], inputs=[grid.cells, x, Real(radius)], outputs=[out], device=device)
+    return float(np.mean(out.numpy()))
+
+
+_CANDIDATES: dict = {}
 
 
 def main(argv=None) -> int:
@@ -64,10 +95,15 @@ def main(argv=None) -> int:
         g.build(x)
         row["list_build_ms"] = timed(args.device, forced_build, args.repeats)
         row["skin_check_ms"] = timed(args.device, lambda: g.build_list(x, h, st.h_max), args.repeats)
+        g.build(x)
+        radius = 2.0 * float(st.h_max.numpy()[0]) + g.skin  # (kernels/neighbor_list.py: SUPPORT h_max + skin)
+        row["candidates"] = candidates_per_query(g, x, radius, args.precision, args.device)
+        row["neighbours"] = float(g.counts().mean())
         rows.append(row)
         print(f"{row['device']} {args.precision} {row['particles']:,} particles, cell {frac:g}: grid "
               f"{row['grid_ms']:.3f} ms, list build {row['list_build_ms']:.3f} ms, skin check "
-              f"{row['skin_check_ms']:.3f} ms", flush=True)
+              f"{row['skin_check_ms']:.3f} ms, {row['candidates']:.0f} candidates a query for "
+              f"{row['neighbours']:.1f} listed", flush=True)
     if args.out:
         Path(args.out).write_text(json.dumps(rows, indent=1))
     return 0

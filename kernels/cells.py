@@ -150,7 +150,8 @@ def build(precision: str) -> SimpleNamespace:
 
     @wp.func(module=M)
     def box_more(c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i) -> bool:
-        """Whether cell c (reached by ``next_cell`` from lo) is still in the box [lo, hi]."""
+        """Whether cell c (reached by ``next_cell`` from lo: a row's first cell, or where a wrapped run
+        goes on) is still in the box [lo, hi]."""
         return c[2] <= hi[2] and lo[0] <= hi[0] and lo[1] <= hi[1]
 
     @wp.func(module=M)
@@ -163,48 +164,49 @@ def build(precision: str) -> SimpleNamespace:
         return n
 
     @wp.func(module=M)
-    def beyond(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i, p: vec3, radius: Real) -> bool:
-        """Whether every particle in the bucket of cell c of the query box [lo, hi] lies farther
-        than ``radius`` from p. Along an axis where the box spans fewer cells than the bucket box
-        (``dims``), a particle of the bucket within the radius lies in cell c itself (its other
-        aliases, c +- dims, are outside the box, which covers the radius), so the distance from p
-        to c's box [c w, (c + 1) w] bounds it; along an axis the box spans in full (every bucket
-        once: a short 1D/2D axis, or a radius wider than the bucket box) nothing is known. Slack:
-        1 % of w and 1e-6 of |p| (the rounding of floor(x / w) against the box computed here)."""
+    def row_span(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i, p: vec3, radius: Real):
+        """The first and last x (from c[0], inclusive; first > last: none) of the cells of c's row
+        in the query box [lo, hi] that may hold a particle within ``radius`` of p. Along an axis
+        where the box spans fewer cells than the bucket box (``dims``), a particle of a bucket
+        within the radius lies in the cell of the box itself (its other aliases, c +- dims, lie
+        outside the box, which covers the radius), so the distance from p to the row's cells
+        along y and z bounds it, and what the radius leaves of it bounds x; along an axis the box
+        spans in full (every bucket once: a short 1D/2D axis, or a radius wider than the bucket
+        box) nothing is known. Slack: 1 % of the width and 1e-6 of |p| (the rounding of
+        floor(x / w)). In 3D with cells of the radius 6.4 of the 27 cells around a point lie
+        beyond it, on average: a quarter of the candidates."""
         w = cells.width
         d2 = Real(0.0)
-        for a in range(3):
+        for a in range(1, 3):
             if hi[a] - lo[a] + 1 < cells.dims[a]:
                 first = Real(c[a]) * w
                 da = wp.max(wp.max(first - p[a], p[a] - (first + w)), Real(0.0))
                 d2 += da * da
         reach = radius + Real(0.01) * w + Real(1.0e-6) * (wp.abs(p[0]) + wp.abs(p[1]) + wp.abs(p[2]))
-        return d2 > reach * reach
+        left = reach * reach - d2
+        x0 = c[0]
+        x1 = hi[0]
+        if left < Real(0.0):
+            x1 = x0 - 1
+        elif hi[0] - lo[0] + 1 < cells.dims[0]:
+            rem = wp.sqrt(left)
+            x0 = wp.max(x0, cell_coord((p[0] - rem) * cells.inv_width))
+            x1 = wp.min(x1, cell_coord((p[0] + rem) * cells.inv_width))
+        return x0, x1
 
     @wp.func(module=M)
     def next_cell(cells: Cells, c: wp.vec3i, lo: wp.vec3i, hi: wp.vec3i, p: vec3, radius: Real):
         """The entries [k, e) of ``ids`` of the next run of cells of a query of ``radius`` around
-        p, and the cell to go on from. A run: from cell c along x, the cells of c's row that do
-        not lie beyond the radius (an interval of the row: a cell's distance to p along x falls,
-        then rises; in 3D 6.4 of the 27 cells around a point lie beyond it, on average, with
-        cells of the radius), up to the bucket box's edge along x, where the buckets wrap from
-        dims[0] - 1 to 0 (the row goes on at the next call). A run's buckets are consecutive, so
-        its particles are one range of ``ids``: the particles the cells hold one after another,
-        in the same order, for one loop over a range (9 in 3D with cells of the radius, 49 with
-        cells of a third of it) instead of one a cell (27, 343)."""
-        x0 = c[0]
-        while x0 <= hi[0]:
-            if not beyond(cells, wp.vec3i(x0, c[1], c[2]), lo, hi, p, radius):
-                break
-            x0 += 1
+        p, and the cell to go on from. A run: from cell c along x, the cells of c's row that may
+        hold a particle within the radius (``row_span``), up to the bucket box's edge along x,
+        where the buckets wrap from dims[0] - 1 to 0 (the row goes on at the next call). A run's
+        buckets are consecutive, so its particles are one range of ``ids``: the particles the
+        cells hold one after another, in the same order, for one loop over a range (9 in 3D with
+        cells of the radius, 49 with cells of a third of it) instead of one a cell (27, 343)."""
+        x0, x1 = row_span(cells, c, lo, hi, p, radius)
         after = row_after(c, lo, hi)
-        if x0 > hi[0]:
+        if x0 > x1:
             return 0, 0, after
-        x1 = hi[0]
-        while x1 > x0:
-            if not beyond(cells, wp.vec3i(x1, c[1], c[2]), lo, hi, p, radius):
-                break
-            x1 -= 1
         nx = cells.dims[0]
         w0 = wrap(x0, nx)
         if w0 + (x1 - x0) >= nx:  # the buckets wrap inside the run: up to the edge now, the rest next
@@ -339,7 +341,7 @@ def build(precision: str) -> SimpleNamespace:
         ids[first + rank] = i
 
     return SimpleNamespace(Cells=Cells, cell_coord=cell_coord, cell_at=cell_at, cell_of=cell_of,
-                           query_box=query_box, box_more=box_more, beyond=beyond, next_cell=next_cell, take=take,
+                           query_box=query_box, box_more=box_more, row_span=row_span, next_cell=next_cell, take=take,
                            point_id=point_id, clear_cells=clear_cells, count_cells=count_cells,
                            tile_sums=tile_sums, scan_sums=scan_sums, tile_starts=tile_starts,
                            scatter_cells=scatter_cells, rank_cells=rank_cells)
