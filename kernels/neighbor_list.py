@@ -145,7 +145,7 @@ def build(precision: str) -> SimpleNamespace:
         return owner[tid]
 
     # float32: 48 registers, no spill, 5 blocks of 256 threads a multiprocessor (50 uncapped since the
-    # queries' runs of cells, 4 blocks); float64 takes 72 uncapped (spills at 64)
+    # queries' runs of cells, 4 blocks); float64 takes 68 uncapped (spills at 64)
     @wp.kernel(module=M, cuda_max_registers=LIST_BUILD_REGISTERS.get(precision))
     def build_neighbor_list(grid: Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
                             h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32), lanes: int,

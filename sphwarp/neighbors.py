@@ -4,7 +4,8 @@ a device flag asks for it) and, built from it once per rate evaluation, a stored
 and launches their build; :class:`NeighborGrid` the list around it.
 
 The cell size equals the search radius 2 h_max (times ``sph.cell_fraction``), so a query scans
-3^d cells. The cells are hashed into a box of buckets in the shape of the particles' bounding
+3^d cells, row by row: a row's cells are one range of the sorted ids (kernels/cells.py
+``next_cell``). The cells are hashed into a box of buckets in the shape of the particles' bounding
 box at the start (:func:`auto_dims`): a rod gets its buckets along its length, a plate across
 it, and a large run more of them, instead of one cube of 128^3 for every run (``sph.grid_cells``
 still gives that cube: a 1D run its cells along x, a 2D run a square of as many).
