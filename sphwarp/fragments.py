@@ -40,7 +40,7 @@ import warp as wp
 
 from sphwarp.kernels import fragments as fragment_kernels
 from sphwarp.kernels.types import real_types
-from sphwarp.neighbors import NeighborGrid
+from sphwarp.neighbors import NeighborGrid, auto_dims
 
 __all__ = ["Fragments", "FragmentFinder", "find_fragments", "fragments_from_arrays", "fragments_from_labels",
            "plot_mass_distribution", "CSV_COLUMNS"]
@@ -279,13 +279,16 @@ def relabel_in_order(roots: np.ndarray, order: np.ndarray) -> np.ndarray:
 
 def fragments_from_arrays(position, velocity, mass, smoothing_length, damage, *, dimension: int,
                           damage_threshold: float = 1.0, link_factor: float = 2.0, precision: str | None = None,
-                          device="cpu", grid_cells: int = 128, time: float | None = None) -> Fragments:
+                          device="cpu", grid_cells: int | None = None, time: float | None = None) -> Fragments:
     """The fragments of particles given as NumPy arrays (e.g. read back from a snapshot).
 
     Args:
         position, velocity: (N, 3) or (N, d) in m and m/s; mass, smoothing_length, damage: (N,)
         in kg, m and -. precision: of the labelling, default that of ``position``
-        (float64 arrays are labelled in float64, anything else in float32).
+        (float64 arrays are labelled in float64, anything else in float32). grid_cells: cell-list
+        buckets per axis (:class:`~sphwarp.neighbors.NeighborGrid`); default: sized to the
+        particles' bounding box with cells of the link radius (:func:`~sphwarp.neighbors.auto_dims`:
+        a late snapshot's fragments spread far).
     """
     position = np.asarray(position)
     n = position.shape[0]
@@ -298,6 +301,10 @@ def fragments_from_arrays(position, velocity, mass, smoothing_length, damage, *,
     velocity = np.asarray(velocity, dtype=np.float64).reshape(n, -1)
     v3[:, :velocity.shape[1]] = velocity
     h = np.asarray(smoothing_length, dtype=T.np_dtype).reshape(n)
+    if grid_cells is None:
+        radius = float(link_factor) * float(h.max()) if n else 0.0
+        grid_cells = (auto_dims(dimension, np.ptp(x3, axis=0), radius, n)
+                      if math.isfinite(radius) and radius > 0.0 else 128)  # (labels() names a bad h)
     finder = FragmentFinder(n, dimension, precision, device, grid_cells)
     roots = finder.labels(wp.array(x3, dtype=T.vec3, device=finder.device),
                           wp.array(h, dtype=T.Real, device=finder.device),

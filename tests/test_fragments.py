@@ -208,6 +208,10 @@ def test_random_cloud_matches_union_find(dimension, precision, device, rng):
                                   threshold, 2.0)
     f = fragments_from_arrays(xr, v, mass, h, damage, dimension=dimension, damage_threshold=threshold,
                               device=device)
+    # buckets sized to the cloud (the default) or a cube of 8^3 that wraps it: the same labels
+    wrapped = fragments_from_arrays(xr, v, mass, h, damage, dimension=dimension, damage_threshold=threshold,
+                                    device=device, grid_cells=8)
+    np.testing.assert_array_equal(wrapped.labels, f.labels)
     assert f.n_fragments > 5
     assert same_partition(f.labels, reference)
     for k in range(f.n_fragments):
