@@ -40,6 +40,8 @@
 #            float32 then float64 (and float64 at 0.34 with 4 lanes), the CUDA tests of the list and the walk, forced
 #            list builds against head_pkg (prepare_baseline.sh 996c9a2 head_pkg: before the runs of cells), then
 #            SPHWARP_REORDER_OCTANTS=1, the defaults again, SPHWARP_PREFETCH=0, float64's octants
+#   tiny     (2026-12-20d, 3-5 minutes) 40-step repeats at 1e6, cells of 1 and 0.34 in one process, float32 then
+#            float64; the CUDA tests of the list and the cells' queries
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -319,6 +321,18 @@ if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20c, most wanted first: the defau
   bench defaults40b 70 -- $B40 --precisions float32
   bench prefetch0_40 70 SPHWARP_PREFETCH=0 -- $B40 --precisions float32
   bench float64_octants40 70 SPHWARP_REORDER_OCTANTS=1 -- $B40 --precisions float64
+fi
+if [[ +$mode+ == *+tiny+* ]]; then  # 2026-12-20d, a few minutes left: the defaults and cells of 0.34 in one process a precision
+  B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 3"
+  bench tiny32 150 -- $B40 --precisions float32 --cell-fractions 1,0.34
+  bench tiny64 120 -- $B40 --precisions float64 --cell-fractions 1,0.34
+  t=$(( $(left) - 10 )); (( t > 120 )) && t=120
+  if (( t > 40 )); then
+    log "start CUDA tests of the list and the walk (limit $t s)"
+    timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_neighbor_list.py tests/test_cells.py \
+      -k "cuda and (list or skin or query or aliased)" > "$R/pytest_list.log" 2>&1
+    log "end CUDA tests rc=$?"; tail -3 "$R/pytest_list.log"
+  fi
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150
