@@ -312,7 +312,7 @@ if [[ +$mode+ == *+short+* ]]; then  # 2026-12-20c, most wanted first: the defau
   if (( t > 40 )); then  # the list build (d89d7e9: the skin move by the native entry load; 6e0e571: auto-sized buckets), the walk
     log "start CUDA tests of the list and the walk (limit $t s)"
     timeout $t python3 -m pytest -q -n 8 -p no:cacheprovider tests/test_neighbor_list.py tests/test_kernels_bruteforce.py \
-      -k "cuda and (list or skin or prefetch)" > "$R/pytest_list.log" 2>&1
+      tests/test_cells.py -k "cuda and (list or skin or prefetch or query)" > "$R/pytest_list.log" 2>&1
     log "end CUDA tests rc=$?"; tail -3 "$R/pytest_list.log"
   fi
   # the queries' runs of cells (a row's cells one range of ids) against head_pkg (996c9a2: a cell at a time)
