@@ -11,6 +11,7 @@ JSON with ``--out``.
 """
 
 import argparse
+import functools
 import json
 import statistics
 import sys
@@ -34,34 +35,33 @@ def timed(device, fn, repeats: int) -> float:
     return statistics.median(out)
 
 
+@functools.cache
+def _candidate_counter(precision: str):
+    """A kernel: out[i] = the particles a query of ``radius`` around x[i] visits (kernels/cells.py)."""
+    from sphwarp.kernels import cells
+    from sphwarp.kernels.types import real_types
+
+    CL, T = cells.build(precision), real_types(precision)
+
+    @wp.kernel(module=f"bench_neighbours_candidates_{precision}")
+    def count_candidates(g: CL.Cells, x: wp.array(dtype=T.vec3), radius: T.Real, out: wp.array(dtype=wp.int32)):
+        i = wp.tid()
+        n = int(0)
+        qc, qlo, qhi = CL.query_box(g, x[i], radius)
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(g, qc, qlo, qhi, x[i], radius)
+            n += qe - qk
+        out[i] = n
+
+    return count_candidates, T.Real
+
+
 def candidates_per_query(grid, x, radius: float, precision: str, device) -> float:
     """Mean number of particles a query of ``radius`` (the list build's: 2 h_max + skin) visits."""
-    import numpy as np
-
-    from sphwarp.kernels import cells
-
-    CL = cells.build(precision)
-    Real = wp.float32 if precision == "float32" else wp.float64
-    key = f"bench_neighbours_candidates_{precision}"
-    kernel = _CANDIDATES.get(key)
-    if kernel is None:
-        @wp.kernel(module=key)
-        def count_candidates(g: CL.Cells, x: wp.array(dtype=x.dtype), radius: Real, out: wp.array(dtype=wp.int32)):
-            i = wp.tid()
-            n = int(0)
-            qc, qlo, qhi = CL.query_box(g, x[i], radius)
-            while CL.box_more(qc, qlo, qhi):
-                qk, qe, qc = CL.next_cell(g, qc, qlo, qhi, x[i], radius)
-                n += qe - qk
-            out[i] = n
-
-        kernel = _CANDIDATES[key] = count_candidates
+    kernel, Real = _candidate_counter(precision)
     out = wp.zeros(x.shape[0], dtype=wp.int32, device=device)
     wp.launch(kernel, dim=x.shape[0], inputs=[grid.cells, x, Real(radius)], outputs=[out], device=device)
-    return float(np.mean(out.numpy()))
-
-
-_CANDIDATES: dict = {}
+    return float(out.numpy().mean())
 
 
 def main(argv=None) -> int:

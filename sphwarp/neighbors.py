@@ -193,13 +193,12 @@ class NeighborGrid:
     def __init__(self, dimension: int, cell_size: float, grid_cells: int | tuple[int, int, int], n: int,
                  precision: str, device, list_capacity: int = 0, skin: float = 0.0, lanes: int = 1,
                  support_first: bool | None = None):
-        total = grid_cells ** 3 if isinstance(grid_cells, int) else 0
         if not isinstance(grid_cells, int):
             dims = tuple(int(d) for d in grid_cells)
         elif dimension == 1:
-            dims = (total, 1, 1)
+            dims = (grid_cells ** 3, 1, 1)
         elif dimension == 2:
-            side = int(round(total ** 0.5))
+            side = int(round((grid_cells ** 3) ** 0.5))
             dims = (side, side, 1)
         else:
             dims = (grid_cells,) * 3
