@@ -40,7 +40,7 @@ import warp as wp
 
 from sphwarp.kernels import fragments as fragment_kernels
 from sphwarp.kernels.types import real_types
-from sphwarp.neighbors import NeighborGrid, auto_dims
+from sphwarp.neighbors import FALLBACK_BUCKETS, NeighborGrid, auto_dims
 
 __all__ = ["Fragments", "FragmentFinder", "find_fragments", "fragments_from_arrays", "fragments_from_labels",
            "plot_mass_distribution", "CSV_COLUMNS"]
@@ -179,7 +179,7 @@ class FragmentFinder:
         (see :class:`~sphwarp.neighbors.NeighborGrid`).
     """
 
-    def __init__(self, n: int, dimension: int, precision: str, device, grid_cells: int | tuple[int, int, int] = 128):
+    def __init__(self, n: int, dimension: int, precision: str, device, grid_cells: int | tuple[int, int, int] = FALLBACK_BUCKETS):
         self.n, self.dimension, self.precision = n, dimension, precision
         self.device = wp.get_device(device)
         self.kernels = fragment_kernels.build(precision)
@@ -234,7 +234,7 @@ def _finder_for(sim) -> FragmentFinder:
     if finder is None or finder.n != sim.n_particles:
         # the run's own bucket box (its grid may be sized to the particles: sphwarp/neighbors.py auto_dims)
         grid = getattr(getattr(sim, "stepper", None), "grid", None)
-        grid_cells = grid.cell_list.dims if grid is not None else 128
+        grid_cells = grid.cell_list.dims if grid is not None else FALLBACK_BUCKETS
         finder = FragmentFinder(sim.n_particles, sim.dimension, sim.precision, sim.device, grid_cells)
         _finders[sim] = finder
     return finder
@@ -304,7 +304,7 @@ def fragments_from_arrays(position, velocity, mass, smoothing_length, damage, *,
     if grid_cells is None:
         radius = float(link_factor) * float(h.max()) if n else 0.0
         grid_cells = (auto_dims(dimension, np.ptp(x3, axis=0), radius, n)
-                      if math.isfinite(radius) and radius > 0.0 else 128)  # (labels() names a bad h)
+                      if math.isfinite(radius) and radius > 0.0 else FALLBACK_BUCKETS)  # (labels() names a bad h)
     finder = FragmentFinder(n, dimension, precision, device, grid_cells)
     roots = finder.labels(wp.array(x3, dtype=T.vec3, device=finder.device),
                           wp.array(h, dtype=T.Real, device=finder.device),

@@ -145,6 +145,9 @@ class CellList:
 #: its count and start).
 AUTO_MIN_BUCKETS = 2 ** 21
 AUTO_BUCKETS_PER_PARTICLE = 4
+#: Buckets per axis where the particles' box is not known (a stepper built without an extent, a
+#: fragment finder without a run): the fixed cube of ``AUTO_MIN_BUCKETS``.
+FALLBACK_BUCKETS = 128
 
 
 def auto_dims(dimension: int, extent, cell_size: float, n: int) -> tuple[int, int, int]:

@@ -32,7 +32,7 @@ from sphwarp.kernels import momentum_energy as momentum_kernels
 from sphwarp.kernels import particle as particle_kernels
 from sphwarp.kernels import reorder as reorder_kernels
 from sphwarp.kernels.types import KERNEL_TYPES, real_types
-from sphwarp.neighbors import CellList, NeighborGrid, auto_dims
+from sphwarp.neighbors import FALLBACK_BUCKETS, CellList, NeighborGrid, auto_dims
 from sphwarp.state import Clock, Model, State
 
 
@@ -49,7 +49,7 @@ class StepperConfig:
     av_beta: float = 2.0
     av_eta2: float = 0.01
     cfl: float = 0.3
-    grid_cells: int = 128  # hashed buckets per axis (0: sphwarp/neighbors.py auto_dims from domain_extent)
+    grid_cells: int = FALLBACK_BUCKETS  # hashed buckets per axis (0: sphwarp/neighbors.py auto_dims from domain_extent)
     domain_extent: tuple[float, float, float] | None = None  # the particles' bounding box at the start (m)
     dt_max: float = 1.0e30
     strength: bool = False  # evolve S (some material has a shear modulus)
@@ -220,9 +220,9 @@ class Stepper:
             skin = config.neighbor_skin * 2.0 * h_max
         cell_size = config.cell_fraction * (2.0 * h_max + skin)
         buckets = config.grid_cells
-        if buckets == 0:  # sized to the particles' box (128 per axis where the box is not known)
-            buckets = 128 if config.domain_extent is None else auto_dims(config.dimension, config.domain_extent,
-                                                                          cell_size, n)
+        if buckets == 0:  # sized to the particles' box (a fixed cube where the box is not known)
+            buckets = (FALLBACK_BUCKETS if config.domain_extent is None
+                       else auto_dims(config.dimension, config.domain_extent, cell_size, n))
         self.grid = NeighborGrid(config.dimension, cell_size, buckets, n, precision, self.device,
                                  list_capacity=capacity, skin=skin, lanes=self.lanes)
         self.h_max = wp.array([h_max], dtype=T.Real, device=self.device)
