@@ -140,14 +140,14 @@ class CellList:
                       outputs=[self.ids], device=dev)
 
 
-#: The auto-sized bucket box (:func:`auto_dims`): its buckets, at least ``AUTO_MIN_BUCKETS`` (128^3,
-#: the fixed default before) and ``AUTO_BUCKETS_PER_PARTICLE`` a particle (a bucket costs 8 bytes,
-#: its count and start).
-AUTO_MIN_BUCKETS = 2 ** 21
-AUTO_BUCKETS_PER_PARTICLE = 4
 #: Buckets per axis where the particles' box is not known (a stepper built without an extent, a
-#: fragment finder without a run): the fixed cube of ``AUTO_MIN_BUCKETS``.
+#: fragment finder without a run): a fixed cube, the default of every run before :func:`auto_dims`.
 FALLBACK_BUCKETS = 128
+#: The auto-sized bucket box (:func:`auto_dims`): its buckets, at least ``AUTO_MIN_BUCKETS`` (the
+#: fallback cube's) and ``AUTO_BUCKETS_PER_PARTICLE`` a particle (a bucket costs 8 bytes, its count
+#: and start).
+AUTO_MIN_BUCKETS = FALLBACK_BUCKETS ** 3
+AUTO_BUCKETS_PER_PARTICLE = 4
 
 
 def auto_dims(dimension: int, extent, cell_size: float, n: int) -> tuple[int, int, int]:
