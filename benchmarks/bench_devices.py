@@ -53,10 +53,20 @@ STAGES = {
 }
 
 
-def build(device: str, precision: str, n_target: float, skin: float = 0.0, cell_fraction: float = 1.0,
+def build(device: str, precision: str, n_target: float, skin: float = 0.0, cell_fraction: float | None = None,
           reorder: bool = True):
+    """The bullet at about ``n_target`` particles; ``cell_fraction`` None: the device's default
+    (sphwarp/stepper.py default_cell_fraction)."""
     from sphwarp.scenario import load_scenario
     from sphwarp.simulation import Simulation
+
+    if cell_fraction is None:
+        try:
+            from sphwarp.stepper import default_cell_fraction
+        except ImportError:  # (commits before 2026-12-23: whole cells everywhere)
+            cell_fraction = 1.0
+        else:
+            cell_fraction = default_cell_fraction(device)
 
     dx = 1e-3 * (N_AT_1MM / n_target) ** (1.0 / 3.0)
     # hashed buckets per axis (kernels/cells.py): 128, 256 above 3e6 particles, and more where the target's
@@ -69,7 +79,7 @@ def build(device: str, precision: str, n_target: float, skin: float = 0.0, cell_
     sc = load_scenario(SCENARIO, [f"bodies.0.dx={dx!r}", f"bodies.1.dx={dx!r}", f'simulation.precision="{precision}"',
                                   f"sph.grid_cells={grid_cells}",
                                   f"sph.neighbor_skin={skin!r}"]
-                     + ([f"sph.cell_fraction={cell_fraction!r}"] if cell_fraction != 1.0 else []))
+                     + [f"sph.cell_fraction={float(cell_fraction)!r}"])
     sim = Simulation(sc, device=device)
     if reorder:  # the cell order a run has from its start (the lattice order is not it)
         sim._reorder(sim.step_count)  # (older commits, timed with this script, lack Simulation.reorder)
@@ -138,9 +148,9 @@ def peak_memory(device) -> int | None:
 
 
 def run_one(device: str, precision: str, n_target: float, steps: int, repeats: int, search: str = "list",
-            cell_fraction: float = 1.0, skin: float = 0.0) -> dict:
+            cell_fraction: float | None = None, skin: float = 0.0) -> dict:
     """``search``: "list" (the stored neighbour list, default) or "grid" (every pair loop scans
-    the hash grid); ``cell_fraction``: the grid's cell size in units of the search radius 2 h_max;
+    the hash grid); ``cell_fraction``: the grid's cell size in units of the search radius 2 h_max (None: the device's default);
     ``skin``: the list's Verlet skin (fraction of 2 h; sph.neighbor_skin)."""
     d = wp.get_device(device)
     if d.is_cuda:
@@ -180,7 +190,8 @@ def run_one(device: str, precision: str, n_target: float, steps: int, repeats: i
             "ms_per_step_mean": ms_mean, "particle_steps_per_s_mean": n / (ms_mean / 1e3),
             "stages_ms": stages, "peak_device_bytes": mem, "bytes_per_particle": (mem / n) if mem else None,
             "finite": bool(np.isfinite(diag["total_energy"])), "steps": steps, "repeats": repeats,
-            "search": search, "cell_fraction": cell_fraction, "skin": skin if search == "list" else 0.0,
+            "search": search, "cell_fraction": sim.stepper.config.cell_fraction,
+            "cell_fraction_default": cell_fraction is None, "skin": skin if search == "list" else 0.0,
             "list_rebuilds": list_rebuilds, "list_capacity": grid.capacity,
             "list_bytes": grid.nbytes}
 
@@ -202,6 +213,11 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+def parse_fractions(text: str) -> list[float | None]:
+    """``--cell-fractions``: numbers, or "default" (None: the device's own)."""
+    return [None if f.strip() == "default" else float(f) for f in text.split(",")]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--devices", default="cpu" + (",cuda:0" if wp.get_cuda_device_count() else ""))
@@ -212,7 +228,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-cpu-size", type=float, default=2e5, help="skip larger sizes on the CPU")
     p.add_argument("--search", default="list", help="comma list of neighbour searches: list (stored list), grid "
                    "(every loop scans the hash grid)")
-    p.add_argument("--cell-fractions", default="1", help="comma list of grid cell sizes in units of 2 h_max")
+    p.add_argument("--cell-fractions", default="default", help="comma list of grid cell sizes in units of 2 h_max "
+                   "(default: the device's, sphwarp/stepper.py default_cell_fraction)")
     p.add_argument("--skins", default="0.1", help="comma list of Verlet skins of the list (fraction of 2 h; "
                    "the scenario default is 0.1, 0 rebuilds it every step)")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "devices.json"))
@@ -227,7 +244,7 @@ def main(argv=None) -> int:
                 steps = args.steps if wp.get_device(device).is_cuda else max(2, min(args.steps, int(2e6 / size)))
                 failed = False
                 variants = [(search, frac, skin) for search in args.search.split(",")
-                            for frac in [float(f) for f in args.cell_fractions.split(",")]
+                            for frac in parse_fractions(args.cell_fractions)
                             for skin in ([float(k) for k in args.skins.split(",")] if search == "list" else [0.0])]
                 for search, frac, skin in variants:
                     try:
@@ -238,7 +255,7 @@ def main(argv=None) -> int:
                         failed = True
                         break
                     rows.append(r)
-                    print(f"{r['device_name']} {precision} {search} cell {frac:g} skin {skin:g} N={r['particles']:,}: "
+                    print(f"{r['device_name']} {precision} {search} cell {r['cell_fraction']:g}{' (default)' if frac is None else ''} skin {skin:g} N={r['particles']:,}: "
                           f"{r['ms_per_step']:.3f} ms/step, {r['particle_steps_per_s']:.3g} particle-steps/s, "
                           f"list builds {r['list_rebuilds']}, stages {r['stages_ms']}", file=sys.stderr, flush=True)
                     write(args.out, rows, meta_info(argv))

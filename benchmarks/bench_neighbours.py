@@ -65,19 +65,20 @@ def candidates_per_query(grid, x, radius: float, precision: str, device) -> floa
 
 
 def main(argv=None) -> int:
-    from bench_devices import build
+    from bench_devices import build, parse_fractions
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--device", default="cuda:0" if wp.get_cuda_device_count() else "cpu")
     p.add_argument("--size", type=float, default=1e4)
     p.add_argument("--precision", default="float32", choices=["float32", "float64"])
-    p.add_argument("--cell-fractions", default="1")
+    p.add_argument("--cell-fractions", default="default", help="comma list of cell sizes over 2 h_max + skin, or "
+                   "default (the device's)")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--out")
     args = p.parse_args(argv)
     wp.init()
     rows = []
-    for frac in [float(f) for f in args.cell_fractions.split(",")]:
+    for frac in parse_fractions(args.cell_fractions):
         sim = build(args.device, args.precision, args.size, skin=0.1, cell_fraction=frac)
         st, s = sim.stepper, sim.state
         g = st.grid
@@ -89,7 +90,7 @@ def main(argv=None) -> int:
             g.build_list(x, h, st.h_max)
 
         row = {"device": str(wp.get_device(args.device)), "precision": args.precision, "particles": sim.n_particles,
-               "cell_fraction": frac,
+               "cell_fraction": st.config.cell_fraction,
                "grid_ms": timed(args.device, lambda: g.build(x), args.repeats),
                "list_build_ms": None, "skin_check_ms": None}
         g.build(x)
@@ -100,7 +101,7 @@ def main(argv=None) -> int:
         row["candidates"] = candidates_per_query(g, x, radius, args.precision, args.device)
         row["neighbours"] = float(g.counts().mean())
         rows.append(row)
-        print(f"{row['device']} {args.precision} {row['particles']:,} particles, cell {frac:g}: grid "
+        print(f"{row['device']} {args.precision} {row['particles']:,} particles, cell {row['cell_fraction']:g}: grid "
               f"{row['grid_ms']:.3f} ms, list build {row['list_build_ms']:.3f} ms, skin check "
               f"{row['skin_check_ms']:.3f} ms, {row['candidates']:.0f} candidates a query for "
               f"{row['neighbours']:.1f} listed", flush=True)

@@ -42,6 +42,9 @@
 #            SPHWARP_REORDER_OCTANTS=1, the defaults again, SPHWARP_PREFETCH=0, float64's octants
 #   tiny     (2026-12-20d, 3-5 minutes) 40-step repeats at 1e6, cells of 1 and 0.34 in one process, float32 then
 #            float64; the CUDA tests of the list and the cells' queries
+#   dflt     (2026-12-23, 2 minutes) 40-step repeats at 1e6 in float32 and float64: the defaults (cells of 0.34 on
+#            CUDA, stepper.py CUDA_CELL_FRACTION), then whole cells, in one process a precision
+#   big      (2026-12-23, 3 minutes) the defaults at 4e6 and 2e7 particles in float32, 10-step repeats
 #   proflist (2026-12-20) Nsight Compute on forced list builds at 1e6 (bench_neighbours): speed of light,
 #            memory, warp states, source counters
 #   blocks   (2026-12-20) float64's new default (blocks of 128) beside 256, at 128 registers, blocks of 64, 2 lanes;
@@ -333,6 +336,14 @@ if [[ +$mode+ == *+tiny+* ]]; then  # 2026-12-20d, a few minutes left: the defau
       -k "cuda and (list or skin or query or aliased)" > "$R/pytest_list.log" 2>&1
     log "end CUDA tests rc=$?"; tail -3 "$R/pytest_list.log"
   fi
+fi
+if [[ +$mode+ == *+dflt+* ]]; then  # 2026-12-23: the CUDA default of sph.cell_fraction (0.34) beside whole cells
+  B40="--sizes ${SESSION_SIZE:-1e6} --steps 40 --repeats 3"
+  bench dflt32 120 -- $B40 --precisions float32 --cell-fractions default,1
+  bench dflt64 120 -- $B40 --precisions float64 --cell-fractions default,1
+fi
+if [[ +$mode+ == *+big+* ]]; then  # 2026-12-23: the defaults at 4e6 and 2e7 (80 GB cards: the memory target)
+  bench big32 240 -- --sizes 4e6,2e7 --precisions float32 --steps 10 --repeats 3
 fi
 if [[ +$mode+ == *+proflist+* ]]; then
   t=$(( $(left) - 20 )); (( t > 150 )) && t=150

@@ -144,8 +144,9 @@ def build(precision: str) -> SimpleNamespace:
             return CL.point_id(grid, tid)
         return owner[tid]
 
-    # float32: 48 registers, no spill, 5 blocks of 256 threads a multiprocessor (50 uncapped since the
-    # queries' runs of cells, 4 blocks); float64 takes 68 uncapped (spills at 64)
+    # float32: 48 registers, 5 blocks of 256 threads a multiprocessor (54-55 uncapped since the queries'
+    # runs of cells, 4 blocks); no spill with Warp 1.20's NVRTC, one 8-byte slot with 1.19's
+    # (tests/test_cuda_codegen.py); float64 takes 68 uncapped (spills at 64)
     @wp.kernel(module=M, cuda_max_registers=LIST_BUILD_REGISTERS.get(precision))
     def build_neighbor_list(grid: Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
                             h_max: wp.array(dtype=Real), skin: Real, rebuild: wp.array(dtype=wp.int32), lanes: int,

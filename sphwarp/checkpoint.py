@@ -5,7 +5,7 @@ dtype, so a resume on the same device continues bit for bit)::
 
     /                attrs format = "sphwarp-checkpoint", version, sphwarp, warp, precision,
                            dimension, n_particles, device (where it was written), time, step,
-                           list_capacity (rows of the neighbour list)
+                           list_capacity (rows of the neighbour list), cell_fraction (as resolved on that device)
     scenario         the resolved scenario as TOML text (Scenario.to_toml())
     run              the run loop's bookkeeping as JSON text (next output, snapshots and
                      diagnostics rows written, last diagnostics step, watchdog baseline, ...)
@@ -102,7 +102,8 @@ def save_checkpoint(sim, path, run_state: dict | None = None) -> Path:
                             "warp": wp.__version__, "precision": sim.precision, "dimension": sim.dimension,
                             "n_particles": sim.n_particles, "device": str(sim.device.alias),
                             "time": clock["time"], "step": clock["step"],
-                            "list_capacity": sim.stepper.grid.capacity})
+                            "list_capacity": sim.stepper.grid.capacity,
+                            "cell_fraction": sim.stepper.config.cell_fraction})
             f.create_dataset("scenario", data=sim.scenario.to_toml())
             f.create_dataset("run", data=json.dumps(run_state or {}, sort_keys=True))
             for group, arrays in groups.items():

@@ -157,10 +157,11 @@ class SPHConfig(_Model):
     grid_cells: int = F(0, "cells", "cell-list buckets per axis (cells are hashed into a box of this many per axis; "
                         "at least 8); 0: max(128^3, 4 a particle) buckets in the shape of the particles' bounding box "
                         "at the start (sphwarp/neighbors.py auto_dims)", ge=0)
-    cell_fraction: float = F(1.0, "-", "cell size as a fraction of the search radius 2 h_max (1 + skin): "
-                             "smaller cells order the particles in memory, and the neighbour lists' entries, more "
-                             "finely (fewer cache lines per gather on a GPU: benchmarks/gather_model.py) for more "
-                             "cells per grid query", ge=0.25, le=1)
+    cell_fraction: float | None = F(None, "-", "cell size as a fraction of the search radius 2 h_max (1 + skin): "
+                                    "smaller cells order the particles in memory, and the neighbour lists' entries, "
+                                    "more finely (fewer cache lines per gather on a GPU: benchmarks/gather_model.py) "
+                                    "for more cells per grid query; unset: the device's default, 0.34 on CUDA and 1 "
+                                    "on the CPU (sphwarp/stepper.py default_cell_fraction)", ge=0.25, le=1)
     neighbor_skin: float = F(0.1, "-", "Verlet skin of the neighbour list as a fraction of 2 h: the list holds pairs "
                              "within 2 h (1 + skin) and is rebuilt only when the particles' relative motion may have "
                              "used up the skin: some particle moved by half of it and the spread of the "

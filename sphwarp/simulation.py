@@ -30,7 +30,7 @@ from sphwarp.kernels.types import real_types
 from sphwarp.materials import material_params
 from sphwarp.scenario import Scenario, load_scenario, scenario_from_dict
 from sphwarp.state import STATE_FIELDS, Clock, Model, State
-from sphwarp.stepper import Stepper, StepperConfig, artificial_stress_offset
+from sphwarp.stepper import Stepper, StepperConfig, artificial_stress_offset, default_cell_fraction
 
 #: Fields written to every snapshot (name -> attribute of State or Model).
 SNAPSHOT_FIELDS = ["density", "pressure", "velocity", "internal_energy", "sound_speed", "smoothing_length",
@@ -146,7 +146,9 @@ class Simulation:
             artificial_stress=sph.artificial_stress if solid else 0.0,
             artificial_stress_exponent=sph.artificial_stress_exponent,
             damage=bool(self.flaws.thresholds.size > 0), reorder_interval=sph.reorder_interval,
-            neighbor_skin=sph.neighbor_skin, cell_fraction=sph.cell_fraction, domain_extent=self._extent0,
+            neighbor_skin=sph.neighbor_skin,
+            cell_fraction=sph.cell_fraction if sph.cell_fraction is not None else default_cell_fraction(self.device),
+            domain_extent=self._extent0,
             dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
         self.stepper = Stepper(self.model, self.config, h_max=self._h_max0)
         self.clock = Clock(self.precision, self.device)

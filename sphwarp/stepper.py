@@ -107,6 +107,23 @@ CUDA_DEFAULTS_FLOAT32 = {"lanes": 4, "max_registers": 80, "gradient_max_register
 CUDA_DEFAULTS_FLOAT64 = {"lanes": 2, "block_dim": 128}
 
 
+#: The cell list's cell size on CUDA, as a fraction of the search radius (``sph.cell_fraction`` where
+#: the scenario leaves it unset), timed on the H200 (2026-12-23, benchmarks/RESULTS.md "2026-12-23"),
+#: 3D bullet, ms per step against cells of the whole radius: float32 1.93 -> 1.88 at 1e6, 7.10 -> 6.87
+#: at 4e6, 27.9 -> 27.4 at 1.6e7; float64 4.34 -> 3.70 at 1e6, 16.7 -> 14.5 at 4e6, 67.0 -> 57.2 at
+#: 1.6e7. Finer cells order the particles, and so each row's list entries, more finely: a row's
+#: gathers touch fewer cache lines (benchmarks/gather_model.py), which the float64 loops, with twice
+#: the bytes a neighbour, feel most. The list build scans 184 candidates a query instead of 464.
+#: The CPU keeps whole cells: there the difference is within the noise of repeated runs (3e4
+#: particles, 2026-12-20e), and a query scans 343 cells instead of 27.
+CUDA_CELL_FRACTION = 0.34
+
+
+def default_cell_fraction(device) -> float:
+    """``sph.cell_fraction`` where a scenario leaves it unset: ``CUDA_CELL_FRACTION`` on CUDA, 1 on the CPU."""
+    return CUDA_CELL_FRACTION if wp.get_device(device).is_cuda else 1.0
+
+
 def cuda_tuning(precision: str = "float32") -> dict:
     """Launch settings of the pair loops on CUDA: ``CUDA_DEFAULTS`` (and ``CUDA_DEFAULTS_FLOAT32``),
     each overridden by its environment variable (for benchmarks/):

@@ -26,3 +26,19 @@ def test_median_and_mean_of_the_timed_steps():
     assert all(len(c) == len(head) for c in cells)
     k = head.index("mean ms/step")
     assert float(cells[0][k]) == pytest.approx(row["ms_per_step_mean"], abs=1e-3) and cells[1][k] == "-"
+
+
+def test_cell_fractions_explicit_or_the_devices(monkeypatch):
+    """``--cell-fractions``: "default" is the device's default (sphwarp/stepper.py
+    default_cell_fraction), a number is that fraction even where it equals 1 and the device's
+    default differs (a CUDA-like default of 0.34 stood in on the CPU here)."""
+    import sphwarp.simulation
+    import sphwarp.stepper
+
+    assert bench_devices.parse_fractions("default,1,0.34") == [None, 1.0, 0.34]
+    for module in (sphwarp.stepper, sphwarp.simulation):
+        monkeypatch.setattr(module, "default_cell_fraction", lambda device: 0.34)
+    fractions = {frac: bench_devices.build("cpu", "float32", 2e3, skin=0.1, cell_fraction=frac,
+                                           reorder=False).stepper.config.cell_fraction
+                 for frac in (None, 1.0, 0.5)}
+    assert fractions == {None: 0.34, 1.0: 1.0, 0.5: 0.5}

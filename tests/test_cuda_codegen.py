@@ -101,9 +101,11 @@ def test_prefetch_fits_the_float32_register_caps():
 
 def test_list_build_keeps_five_blocks_in_float32():
     """The list build in float32 (kernels/neighbor_list.py ``LIST_BUILD_REGISTERS``) fits 48
-    registers with no local-memory frame: five blocks of 256 threads a multiprocessor, as before
-    the queries' runs of cells (kernels/cells.py ``next_cell``), which take it to 50 uncapped;
-    float64, uncapped, has no frame either. Read from the sm_90 cubin NVRTC makes, no GPU needed."""
+    registers, five blocks of 256 threads a multiprocessor as before the queries' runs of cells
+    (kernels/cells.py ``next_cell``), which take it to 54-55 uncapped (four blocks). The frame it
+    leaves is at most one 8-byte slot: none with Warp 1.20's NVRTC, 8 bytes with Warp 1.19's (the
+    device's, whose H200 timings of 2026-12-23 include it: benchmarks/RESULTS.md). float64,
+    uncapped, has no frame. Read from the sm_90 cubin NVRTC makes, no GPU needed."""
     import sys
     from pathlib import Path
 
@@ -115,7 +117,7 @@ def test_list_build_keeps_five_blocks_in_float32():
     for precision in ("float32", "float64"):
         kernel = neighbor_list.build(precision).build_neighbor_list
         res = cubin_info.module_resources(kernel.module, 90)["build_neighbor_list"]
-        assert res.get("frame_bytes", 0) == 0, (precision, res)
+        assert res.get("frame_bytes", 0) <= (8 if precision == "float32" else 0), (precision, res)
         if precision == "float32":
             assert res["registers"] <= 48 and cubin_info.max_warps(res["registers"], 256) == 40, res
 

@@ -56,8 +56,13 @@ def test_flaws_are_reproducible_from_the_seed():
 
 def test_default_flaw_factor_gives_the_benz_asphaug_flaws_bit_for_bit():
     """flaw_factor = 1 (the default) seeds exactly what the code did before the key existed:
-    SHA-256 of offsets and float64 thresholds of two bodies drawn from one stream (the second
-    also checks the generator state the first leaves), recorded before the change (5b92389)."""
+    SHA-256 of the offsets of two bodies drawn from one stream (the second also checks the
+    generator state the first leaves), recorded before the change (5b92389), and of their
+    thresholds rounded to float32. The float64 thresholds themselves differ by an ulp between
+    CPUs: NumPy's power is SVML's on AVX-512 machines (where 5b92389 recorded them) and libm's on
+    others, so their float32 roundings were recorded instead (2026-12-23, on an AVX2 machine whose
+    offsets match 5b92389's; +-1 ulp on every float64 leaves those roundings unchanged here), and
+    the thresholds, sorted, are eps_j = (j / (k V))^(1/m) to 2 ulp (rtol 4.5e-16)."""
     import hashlib
 
     def digest(a):
@@ -66,8 +71,12 @@ def test_default_flaw_factor_gives_the_benz_asphaug_flaws_bit_for_bit():
     rng = np.random.default_rng(2024)
     a = flaws.seed_body(800, 800 * 5e-4**3, 4e35, 9.0, rng)
     b = flaws.seed_body(3000, 1e-6, 4e35, 9.0, rng, factor=1.0)
-    assert (digest(a.offsets), digest(a.thresholds)) == ("9346dbe479f249a3", "608e2ecfb23be2c1")
-    assert (digest(b.offsets), digest(b.thresholds)) == ("bf0a55a63b69fab7", "239d2bf557fbb388")
+    assert (digest(a.offsets), digest(a.thresholds.astype(np.float32))) == ("9346dbe479f249a3", "565865c4157dc08e")
+    assert (digest(b.offsets), digest(b.thresholds.astype(np.float32))) == ("bf0a55a63b69fab7", "b27237fd8d8c6f98")
+    for f, volume in ((a, 800 * 5e-4**3), (b, 1e-6)):
+        j = np.arange(1, f.thresholds.size + 1, dtype=np.float64)
+        want = np.array([math.pow(x, 1.0 / 9.0) for x in j / (4e35 * volume)])
+        np.testing.assert_allclose(np.sort(f.thresholds), want, rtol=4.5e-16, atol=0)
 
 
 def test_flaw_factor_deals_on_with_the_same_rule():

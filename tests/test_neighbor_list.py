@@ -181,6 +181,28 @@ def test_simulation_sizes_its_buckets_to_the_particles():
     assert Simulation.from_dict(data, device="cpu").stepper.grid.cell_list.dims == (64, 64, 1)
 
 
+def test_cell_fraction_defaults_to_the_devices(device):
+    """sph.cell_fraction unset: the device's default (sphwarp/stepper.py default_cell_fraction:
+    0.34 of the search radius on CUDA, whole cells on the CPU), reflected in the cell size; a
+    value in the scenario wins on every device. The cell size is the fraction times 2 h_max
+    (1 + skin), h_max read back from the device (relative 1e-6: float32 rounding of h_max)."""
+    from sphwarp.stepper import CUDA_CELL_FRACTION, default_cell_fraction
+
+    want = CUDA_CELL_FRACTION if wp.get_device(device).is_cuda else 1.0
+    assert default_cell_fraction(device) == want
+    data = tomllib.loads(COLLIDE)
+    data["sph"].pop("cell_fraction", None)
+    sim = Simulation.from_dict(data, device=device)
+    g = sim.stepper.grid
+    assert sim.stepper.config.cell_fraction == want
+    reach = 2.0 * float(sim.stepper.h_max.numpy()[0]) * (1.0 + sim.scenario.sph.neighbor_skin)
+    assert g.cell_size == pytest.approx(want * reach, rel=1e-6)
+    data["sph"]["cell_fraction"] = 0.5
+    sim = Simulation.from_dict(data, device=device)
+    assert sim.stepper.config.cell_fraction == 0.5
+    assert sim.stepper.grid.cell_size == pytest.approx(0.5 * reach, rel=1e-6)
+
+
 def test_lattice_estimate():
     """The lattice estimate is the support volume over dx^d minus one: 3D h = 1.3 dx -> 72."""
     assert lattice_neighbours(3, 1.3) == pytest.approx(4.0 / 3.0 * np.pi * 2.6 ** 3 - 1.0)

@@ -97,7 +97,8 @@ def test_defaults_filled(tmp_path):
 def test_resolved_toml_has_every_key(tmp_path):
     data = tomllib.loads(load_scenario(write(tmp_path, TWO_BODIES)).to_toml())
     assert set(data["simulation"]) == set(sc.SimulationConfig.model_fields) - {"max_steps", "dt_initial", "dt_max"}
-    assert set(data["sph"]) == set(sc.SPHConfig.model_fields)
+    # sph.cell_fraction unset is the device's default (sphwarp/stepper.py default_cell_fraction)
+    assert set(data["sph"]) == set(sc.SPHConfig.model_fields) - {"cell_fraction"}
     assert set(data["materials"]) == {"rock", "aluminium"}
     assert data["materials"]["rock"]["rho0"] == 2800.0 and "base" not in data["materials"]["rock"]
     assert data["bodies"][1]["velocity"] == {"type": "constant", "value": [0.0, -3000.0, 0.0]}
