@@ -111,7 +111,8 @@ CUDA_DEFAULTS_FLOAT64 = {"lanes": 2, "block_dim": 128}
 #: the scenario leaves it unset), timed on the H200 (2026-12-23, benchmarks/RESULTS.md "2026-12-23"),
 #: 3D bullet, ms per step against cells of the whole radius: float32 1.93 -> 1.88 at 1e6, 7.10 -> 6.87
 #: at 4e6, 27.9 -> 27.4 at 1.6e7; float64 4.34 -> 3.70 at 1e6, 16.7 -> 14.5 at 4e6, 67.0 -> 57.2 at
-#: 1.6e7. Finer cells order the particles, and so each row's list entries, more finely: a row's
+#: 1.6e7; on the H100 (2026-12-23b) float32 2.00 -> 1.93 ms at 1e6, float64 4.46 -> 3.80. Finer
+#: cells order the particles, and so each row's list entries, more finely: a row's
 #: gathers touch fewer cache lines (benchmarks/gather_model.py), which the float64 loops, with twice
 #: the bytes a neighbour, feel most. The list build scans 184 candidates a query instead of 464.
 #: The CPU keeps whole cells: there the difference is within the noise of repeated runs (3e4
