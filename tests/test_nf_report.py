@@ -100,3 +100,27 @@ def test_momentum_share_direction_and_scaled_speed():
     # a run recorded before these measures reads as "-", not an error
     old = dict(case, summary={k: v for k, v in s.items() if "momentum" not in k and "scaled" not in k})
     assert report.comparison_rows([old], reference)[4]["values"] == [None]
+
+
+def test_the_resolved_fit_leaves_out_the_spray_and_the_core():
+    """Fragments on the experiment's line v = 6.4 (m/M)^-0.155 with 200 particles each, the largest
+    (the core) at 1.35 m/s, far below the line as in the experiment, and clumps of 5-20 particles
+    at 1e-6 of the target flying at 3 km/s (the impact site's spray): the fit over the fragments of
+    at least RESOLVED particles but the largest recovers the line exactly; the fit over every
+    fragment of at least 5 particles is tilted by the spray and the core (k > 0.5)."""
+    mass, velocity, count, m_target = synthetic()
+    count[:] = 200
+    velocity[0] *= 1.35 / np.linalg.norm(velocity[0])
+    spray = 30
+    mass = np.concatenate([mass, np.full(spray, 1e-6 * m_target)])
+    velocity = np.concatenate([velocity, np.tile([3000.0, 0.0, 0.0], (spray, 1))])
+    count = np.concatenate([count, np.arange(5, 5 + spray) % 16 + 5])
+    s = report.summary(mass, velocity, count, m_target)
+    fit = s["resolved_speed_mass_fit"]
+    assert fit["n"] == count.size - spray - 1
+    assert fit["A_m_s"] == pytest.approx(6.4, rel=1e-9) and fit["k"] == pytest.approx(0.155, rel=1e-9)
+    assert s["speed_mass_fit"]["k"] > 0.5
+    rows = {r["name"]: r for r in report.comparison_rows([{"summary": s}], report.load_reference())}
+    assert rows["speed_mass_k_resolved"]["differences"] == pytest.approx([0.0], abs=1e-9)
+    assert rows["speed_at_1e-3_resolved"]["differences"] == pytest.approx([0.0], abs=1e-9)
+    assert rows["speed_mass_k"]["flagged"] and not rows["speed_mass_k_resolved"]["flagged"]

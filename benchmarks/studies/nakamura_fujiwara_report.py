@@ -21,12 +21,13 @@ What is compared (``summary``): the largest and second-largest fragments' masses
 target's mass and their centre-of-mass speeds |v| in the laboratory frame (the target at rest
 at first; the quantity Yan et al. compare with the experiment), the largest fragment's direction
 (angle from the projectile's +x), its momentum over the projectile's m_p v_p and its speed scaled
-to the experiment's projectile momentum (0.213 g at 3.2 km/s: the scenario's 0.2 g sphere, and
-its lattice at coarse spacings, carry another impulse), the cumulative distribution N(>= m)
+to the experiment's projectile momentum (0.213 g at 3.2 km/s: the lattice of the scenario's 7 mm
+sphere carries another impulse at coarse spacings), the cumulative distribution N(>= m)
 against m / M_target with the power-law exponent of its fine fragments, and the speed-mass
-relation v = A (m / M_target)^(-k) fitted in log-log to the fragments of at least
-``--min-particles`` particles (fewer are a particle or two of spray, set by the resolution, not
-by the physics). The reference numbers, with where they come from, are
+relation v = A (m / M_target)^(-k) fitted in log-log twice: to the fragments the resolution holds
+as bodies (at least ``RESOLVED`` particles, the largest left out as the experiment's line leaves
+it), and to every fragment of at least ``--min-particles`` particles (fewer are a particle or two
+of spray), which takes in the impact site's fast spray. The reference numbers, with where they come from, are
 tests/data/nakamura_fujiwara_reference.json. A difference from the experiment beyond 30 % is
 flagged with its likely cause.
 """
@@ -51,6 +52,11 @@ FLAG = 0.30
 #: The fine fragments whose cumulative distribution is fitted: m / M_target in this range (the
 #: experiment's power-law range, Yan et al. Fig. 9), and at least ``min_particles`` particles.
 FINE_RANGE = (1e-5, 5e-3)
+#: The fragments a resolution holds as bodies (the second speed-mass fit): at least this many
+#: particles, about 4.6 spacings (2.3 smoothing lengths of 1.3 dx, twice the kernel's support
+#: radius) across. Fewer are mostly clumps of spray: at 0.5 and 0.35 mm all but one of the fragments
+#: faster than 100 m/s, the impact site's ejecta the experiment's films could not follow, have fewer.
+RESOLVED = 100
 
 
 def load_reference(path: Path = REFERENCE) -> dict:
@@ -98,12 +104,24 @@ def summary(mass: np.ndarray, velocity: np.ndarray, particle_count: np.ndarray, 
     big = count >= min_particles
     fit = power_law_fit(frac[big], speed[big])
     out["speed_mass_fit"] = None if fit is None else {"A_m_s": fit[0], "k": fit[1], "n": int(big.sum())}
+    out["resolved_speed_mass_fit"] = resolved_fit(frac, speed, count)
     order = np.argsort(-frac)
     cumulative = np.arange(1, len(frac) + 1)
     fine = big[order] & (frac[order] >= FINE_RANGE[0]) & (frac[order] <= FINE_RANGE[1])
     cfit = power_law_fit(frac[order][fine], cumulative[fine])
     out["cumulative_exponent"] = None if cfit is None else cfit[1]
     return out
+
+
+def resolved_fit(frac, speed, count) -> dict | None:
+    """The speed-mass fit (``A_m_s``, ``k``, ``n``) of the fragments of at least :data:`RESOLVED`
+    particles but the largest (fragments sorted by decreasing mass; the core is left out as the
+    experiment's line, a factor 5 above its 1.35 m/s, leaves it)."""
+    frac, speed, count = (np.asarray(a) for a in (frac, speed, count))
+    resolved = count >= RESOLVED
+    resolved[:1] = False
+    fit = power_law_fit(frac[resolved], speed[resolved])
+    return None if fit is None else {"A_m_s": fit[0], "k": fit[1], "n": int(resolved.sum())}
 
 
 def impact_angle(velocity) -> float | None:
@@ -115,7 +133,7 @@ def impact_angle(velocity) -> float | None:
 
 def experiment_momentum(reference: dict | None = None) -> float:
     """The experiment's projectile momentum m_p v_p (kg m/s) from the reference's setup (0.213 g at
-    3.2 km/s: 0.682 kg m/s; the scenario's 0.2 g sphere carries 6 % less)."""
+    3.2 km/s: 0.682 kg m/s; the scenario's 7 mm nylon sphere holds 0.212 g)."""
     setup = (reference or load_reference())["setup"]
     return float(setup["projectile_mass_kg"] * setup["impact_speed_m_s"])
 
@@ -145,17 +163,21 @@ CAUSES = {
                         "of the rubble holds the core together)",
     "largest_speed_m_s": "the momentum the core keeps (its share of m_p v_p, below) and its mass: the far side's spall "
                          "carries off normal impulse the core would keep (flaws, damaged strength), a core too massive "
-                         "moves slower, the projectile's mass (0.200 g here, 0.213 g in the experiment; the lattice "
-                         "at 2 mm: 1.5 times), how coarsely the projectile is resolved (1.7 spacings in its radius at "
+                         "moves slower, the projectile's mass (its lattice at 2 mm: 1.4 times "
+                         "the experiment's 0.213 g), how coarsely the projectile is resolved (1.7 spacings in its radius at "
                          "2 mm)",
     "largest_speed_scaled_m_s": "as the largest fragment's speed, less the part the projectile's mass explains",
     "largest_momentum_share": "the share of the impulse the core keeps: what the spalled far side and the shattered "
                               "near side carry off (flaws, damaged strength)",
     "second_fraction": "as the largest fragment: where the cracks run (flaws) and whether the rubble holds",
     "second_speed_m_s": "as the largest fragment's speed",
-    "speed_mass_k": "the speed-mass slope of the fragments a resolution can hold: few-particle fragments are spray",
-    "speed_at_1e-3": "the speeds of the small fragments: how much of the impact's momentum the shattered shell takes "
-                     "(damaged strength) and how finely it breaks (flaws, resolution)",
+    "speed_mass_k": "the fit takes in the impact site's spray (few-particle clumps at 10^2 to 10^4 m/s, which the "
+                    "experiment's films did not follow): compare the fit of the resolved fragments",
+    "speed_at_1e-3": "as the exponent: the spray's fast clumps tilt the fit; compare the resolved fragments'",
+    "speed_mass_k_resolved": "the speeds the fragments of the shattered surface get: how much of the impact's "
+                             "momentum the shattered shell takes (damaged strength) and how finely it breaks (flaws, "
+                             "resolution); the films followed the outer, faster fragments only",
+    "speed_at_1e-3_resolved": "as the resolved fragments' exponent",
     "cumulative_exponent": "the fine fragments are a few particles at this resolution: the distribution's tail is "
                            "set by dx until it converges",
 }
@@ -187,11 +209,14 @@ def comparison_rows(cases: list[dict], reference: dict) -> list[dict]:
     row("largest_angle_deg", "largest fragment's velocity from +x (degrees)",
         [c["summary"].get("largest_angle_deg") for c in cases], None, None)
     fit = exp["speed_mass_fit"]
-    ks = [c["summary"]["speed_mass_fit"]["k"] if c["summary"]["speed_mass_fit"] else None for c in cases]
-    row("speed_mass_k", "speed-mass exponent k, v ~ (m/M)^-k", ks, fit["k"], None)
-    v3 = [c["summary"]["speed_mass_fit"]["A_m_s"] * 1e-3 ** -c["summary"]["speed_mass_fit"]["k"]
-          if c["summary"]["speed_mass_fit"] else None for c in cases]
-    row("speed_at_1e-3", "fit speed at m/M = 1e-3 (m/s)", v3, fit["A_m_s"] * 1e-3 ** -fit["k"], None)
+    for key, suffix, label_of in (("resolved_speed_mass_fit", "_resolved",
+                                   f"fragments of >= {RESOLVED} particles but the largest"),
+                                  ("speed_mass_fit", "", "all fragments of >= --min-particles, spray included")):
+        fits = [c["summary"].get(key) for c in cases]
+        row("speed_mass_k" + suffix, f"speed-mass exponent k, v ~ (m/M)^-k ({label_of})",
+            [f["k"] if f else None for f in fits], fit["k"], None)
+        row("speed_at_1e-3" + suffix, f"fit speed at m/M = 1e-3 (m/s) ({label_of})",
+            [f["A_m_s"] * 1e-3 ** -f["k"] if f else None for f in fits], fit["A_m_s"] * 1e-3 ** -fit["k"], None)
     row("cumulative_exponent", "fine-fragment exponent of N(>= m)", [c["summary"]["cumulative_exponent"] for c in cases],
         exp["cumulative_power_law"]["exponent"], None)
     row("n_fragments", "fragments", [c["summary"]["n_fragments"] for c in cases], None, None)
@@ -353,6 +378,10 @@ def read_cases(outs: list[Path]) -> list[dict]:
     cases = []
     for out in outs:
         found = [json.loads(p.read_text()) for p in Path(out).glob("dx_*/case.json")]
+        for case in found:  # (a run recorded before the resolved fit: from its fragment lists)
+            s = case["summary"]
+            if "resolved_speed_mass_fit" not in s:
+                s["resolved_speed_mass_fit"] = resolved_fit(s["fraction"], s["speed_m_s"], s["particle_count"])
         cases += sorted(found, key=lambda c: -c["dx"])
     return cases
 
