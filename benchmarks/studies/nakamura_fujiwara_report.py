@@ -227,7 +227,7 @@ def comparison_rows(cases: list[dict], reference: dict) -> list[dict]:
 
 def label(case: dict) -> str:
     """``dx = 2 mm``, the run's scenario overrides, if any, and where it stopped short of t_end."""
-    extra = [o.split(".")[-1] for o in case.get("overrides", [])]
+    extra = [f"{key.split('.')[-1]}={value}" for key, _, value in (o.partition("=") for o in case.get("overrides", []))]
     if case.get("stopped"):
         extra.append(f"stopped at {case['t_end'] * 1e6:.1f} us")
     return f"dx = {case['dx'] * 1e3:g} mm" + (f" ({', '.join(extra)})" if extra else "")
