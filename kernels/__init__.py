@@ -14,7 +14,8 @@ KERNEL_FILES = ("physics.sph_kernel", "physics.density", "physics.velocity_gradi
                 "physics.strength", "physics.artificial_stress", "physics.viscosity", "physics.damage",
                 "physics.momentum_energy", "physics.integrate", "physics.boundary", "physics.diagnostics",
                 "neighbors.fragments", "neighbors.cells", "neighbors.neighbor_list", "neighbors.reorder",
-                "physics.particle", "physics.porosity", "physics.gravity", "device.fpmode")
+                "physics.particle", "physics.porosity", "physics.gravity", "device.fpmode",
+                "neighbors.overlap")
 
 
 def modules(precision: str) -> list:

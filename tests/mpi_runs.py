@@ -8,7 +8,10 @@
     mpiexec -n N python tests/mpi_runs.py recut SCENARIO OUT [KEY=VALUE ...]
         the run (as ``run``) with a cut by count at every rebuild, not only past 10 % imbalance;
     mpiexec -n N python tests/mpi_runs.py firststep SCENARIO OUT [KEY=VALUE ...]
-        the run (as ``run``) whose first time step every rank finds bad (the ranks' start).
+        the run (as ``run``) whose first time step every rank finds bad (the ranks' start);
+    mpiexec -n N python tests/mpi_runs.py overlap-on|overlap-off SCENARIO OUT [KEY=VALUE ...]
+        the run (as ``run``) with the halo exchange overlapped (sphwarp/parallel/overlap.py) or
+        not, on the CPU too; rank 0 reports how many steps overlapped.
 """
 
 import sys
@@ -79,12 +82,29 @@ def firststep(scenario: str, out: str, overrides: list[str]) -> int:
     return cli.main(argv + [a for o in overrides for a in ("--set", o)])
 
 
+def overlap(on: bool, scenario: str, out: str, overrides: list[str]) -> int:
+    engine.OVERLAP = on
+    report = cli._report_decomposition
+
+    def with_overlap(dist):
+        report(dist)
+        e = dist.engine
+        print(f"sphwarp: overlap: {e.overlapped_steps} steps overlapped, {e.early_gradient_steps} with the interior "
+              "velocity gradient early", file=sys.stderr)
+
+    cli._report_decomposition = with_overlap
+    argv = ["run", scenario, "--out", out, "--no-progress", "--device", "cpu"]
+    return cli.main(argv + [a for o in overrides for a in ("--set", o)])
+
+
 if __name__ == "__main__":
     mode, scenario, out = sys.argv[1:4]
     if mode == "firststep":
         sys.exit(firststep(scenario, out, sys.argv[4:]))
     if mode == "fail":
         sys.exit(fail(scenario, out, sys.argv[4:]))
+    if mode in ("overlap-on", "overlap-off"):
+        sys.exit(overlap(mode == "overlap-on", scenario, out, sys.argv[4:]))
     if mode == "recut":
         sys.exit(recut(scenario, out, sys.argv[4:]))
     sys.exit(interrupt(scenario, out, int(sys.argv[4]), sys.argv[5:]))

@@ -190,6 +190,26 @@ def test_two_and_four_ranks_agree_with_one_and_conserve_momentum(rings):
             assert abs(float(r["momentum_x"])) < 1e-14 * ring and abs(float(r["momentum_y"])) < 1e-14 * ring
 
 
+@needs_mpi
+def test_two_ranks_with_the_exchange_overlapped_equal_two_without(rings, tmp_path):
+    """The rings on 2 ranks with the halo exchange overlapped (sphwarp/parallel/overlap.py: begin_step
+    of the owned rows and the interior rows' velocity gradient before the exchange ends; on CUDA
+    by default, here asked for on the CPU) give the 2-rank run without it to the bit, every
+    snapshot field and diagnostics row, and so the one-rank run within 1e-10."""
+    run = _mpi([str(ROOT / "tests" / "mpi_runs.py"), "overlap-on", str(RINGS), str(tmp_path / "o2"), *COARSE], ranks=2)
+    assert run.returncode == 0, run.stderr
+    overlapped, early = (int(v) for v in re.search(r"overlap: (\d+) steps overlapped, (\d+) with", run.stderr).groups())
+    assert overlapped >= 167 and early > overlapped // 2, run.stderr  # (the rebuilds' steps add to the 167)
+    ref, got = _snapshots(rings[2]), _snapshots(tmp_path / "o2")
+    assert got.keys() == ref.keys()
+    for name, values in ref.items():
+        assert np.array_equal(got[name], values), name
+    assert (tmp_path / "o2" / "diagnostics.csv").read_text() == (rings[2] / "diagnostics.csv").read_text()
+    one = _snapshots(rings[None])
+    for name, values in one.items():
+        assert np.abs(got[name] - values).max() <= 1e-10 * max(np.abs(values).max(), 1e-300), name
+
+
 BULLET = ROOT / "scenarios" / "basalt_bullet_300_3d.toml"
 #: tests/reference_run.py's coarse 3D bullet (2,904 particles), float64, to 10 us: 97 steps, 684 damaged
 BULLET_SHORT = ['simulation.precision="float64"', "bodies.0.dx=2e-3", "bodies.1.dx=2e-3",

@@ -4,6 +4,7 @@ stepped over 1, 2, ... ranks, on the CPU or on GPUs.
 
     python benchmarks/studies/mpi_scaling.py [--ranks 1,2] [--steps 20] [--chunk 10] [--dx 1e-3]
                                              [--precision float32] [--device cpu|cuda]
+                                             [--overlap auto|on|off] [--per-step]
 
 Each rank count is its own job (``mpiexec -n N``; one rank: the one-device path, no MPI; mpiexec
 is found by find_mpiexec below, also where mpi4py and mpich were pip-installed with --target). A
@@ -18,7 +19,11 @@ value (round-off: about 1e-14 in float64, 1e-6 in float32 after a few tens of st
 Warp runs a CPU kernel on one thread, so N ranks can use N cores; on a machine with fewer free
 cores than ranks the ranks share them (say so with the numbers). ``--device cuda``: one GPU per
 rank, cuda:(local rank mod GPU count), so ranks share the GPUs of a machine with fewer
-(benchmarks/studies/mpi_gpu.py: 2 ranks on one GPU).
+(benchmarks/studies/mpi_gpu.py: 2 ranks on one GPU). ``--overlap``: the decomposed step with the
+halo exchange overlapped (sphwarp/parallel/overlap.py) or not (auto: on CUDA only, the default of
+sphwarp/parallel/engine.py ``OVERLAP``). ``--per-step``: a decomposed job also times its steps
+one by one (one call of the engine's ``steps`` each) and gives their median over the steps
+without a rebuild on rank 0 (benchmarks/studies/mpi_overlap.py compares the two settings so).
 """
 
 from __future__ import annotations
@@ -108,8 +113,11 @@ def worker(args) -> None:
     from sphwarp import Simulation
     from sphwarp.ensemble import rank_device
     from sphwarp.parallel.comm import world
+    from sphwarp.parallel import engine
     from sphwarp.parallel.simulation import DistributedSimulation, serve
 
+    engine.OVERLAP = {"auto": None, "on": True, "off": False}[args.overlap]
+    step_times = _time_steps_one_by_one(engine) if args.per_step else []
     comm = world()
     device = rank_device(args.device, comm)
     if comm.size > 1 and comm.rank != 0:
@@ -130,7 +138,9 @@ def worker(args) -> None:
         run.step(args.chunk)  # untimed: kernel loading, the first lists
         run.clock.read()
         e = run.engine if comm.size > 1 else None
-        before = (e.exchange_seconds, e.rebuild_seconds, e.decompositions, e.cuts) if e else None
+        before = ((e.exchange_seconds, e.rebuild_seconds, e.decompositions, e.cuts, e.early_gradient_steps) if e
+                  else None)
+        step_times.clear()
         per_step = []
         t = time.perf_counter()
         done = 0
@@ -152,11 +162,33 @@ def worker(args) -> None:
             row.update(owned_rank0=e.n_owned, ghosts_rank0=e.n - e.n_owned,
                        rebuilds=e.decompositions - before[2], cuts=e.cuts - before[3],
                        exchange_share=round((e.exchange_seconds - before[0]) / wall, 3),
-                       rebuild_share=round((e.rebuild_seconds - before[1]) / wall, 3))
+                       rebuild_share=round((e.rebuild_seconds - before[1]) / wall, 3), overlap=e.overlap,
+                       early_gradient_steps=e.early_gradient_steps - before[4])
+            calm = [t for t, rebuilt in step_times if not rebuilt]
+            if calm:
+                row["ms_per_step_between_rebuilds"] = round(1e3 * statistics.median(calm), 3)
     finally:
         if comm.size > 1:
             run.close()
     print(json.dumps(row), flush=True)
+
+
+def _time_steps_one_by_one(engine) -> list:
+    """Make ``RankEngine.steps(n)`` take its steps one call each, timed: the list it returns gets
+    (seconds, whether the step rebuilt) per step. A step ends in a host synchronisation (its time
+    step's reduction), so its wall time is its device time but for the last launch."""
+    import time
+
+    times, steps = [], engine.RankEngine.steps
+
+    def timed(self, n):
+        for _ in range(n):
+            rebuilds, t = self.decompositions, time.perf_counter()
+            steps(self, 1)
+            times.append((time.perf_counter() - t, self.decompositions != rebuilds))
+
+    engine.RankEngine.steps = timed
+    return times
 
 
 def table(rows: list[dict]) -> str:
@@ -180,6 +212,10 @@ def main(argv=None, defaults: dict | None = None) -> list[dict]:
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
     p.add_argument("--device", default="cpu", help="cpu or cuda (one GPU per rank, shared where fewer)")
     p.add_argument("--timeout", type=float, default=None, help="seconds per job")
+    p.add_argument("--overlap", default="auto", choices=("auto", "on", "off"),
+                   help="the decomposed step's exchange overlapped (auto: on CUDA)")
+    p.add_argument("--per-step", action="store_true", help="time a decomposed job's steps one by one")
+    p.add_argument("--fields-dir", default=None, help="keep each job's final fields there (fields_N.npz)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--dump", default=None, help=argparse.SUPPRESS)
     p.set_defaults(**(defaults or {}))
@@ -188,14 +224,17 @@ def main(argv=None, defaults: dict | None = None) -> list[dict]:
         worker(args)
         return []
     rows = []
-    tmp = Path(tempfile.mkdtemp(prefix="mpi_scaling_"))
+    tmp = Path(args.fields_dir) if args.fields_dir else Path(tempfile.mkdtemp(prefix="mpi_scaling_"))
+    tmp.mkdir(parents=True, exist_ok=True)
     counts = [int(r) for r in args.ranks.split(",")]
     mpiexec, env = find_mpiexec() if max(counts) > 1 else (None, dict(os.environ))
     for n in counts:
         dump = tmp / f"fields_{n}.npz"
         cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--steps", str(args.steps),
                "--chunk", str(args.chunk), "--dx", str(args.dx), "--precision", args.precision,
-               "--device", args.device, "--dump", str(dump)]
+               "--device", args.device, "--dump", str(dump), "--overlap", args.overlap]
+        if args.per_step:
+            cmd.append("--per-step")
         if n > 1:
             cmd = [mpiexec, "-n", str(n), *cmd]
         try:

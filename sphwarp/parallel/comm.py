@@ -95,8 +95,20 @@ class MPIComm:
         """Point-to-point, one message per peer and field: ``sends[p][f]`` to rank p, ``recvs[p][f]``
         (preallocated, contiguous: views of the ghosts' host buffers) filled from rank p's
         ``sends[rank][f]``; the field's index is the message's tag."""
-        requests = [self.comm.Irecv(buf, source=p, tag=100 + f) for p, bufs in recvs.items() for f, buf in enumerate(bufs)]
-        requests += [self.comm.Isend(buf, dest=p, tag=100 + f) for p, bufs in sends.items() for f, buf in enumerate(bufs)]
+        self.wait_all(self.post_receives(recvs) + self.post_sends(sends))
+
+    def post_receives(self, recvs: dict[int, list[np.ndarray]]) -> list:
+        """The receives of :meth:`exchange_fields`, posted without waiting (``recvs`` as there, not
+        to be read before :meth:`wait_all` of the requests returned)."""
+        return [self.comm.Irecv(buf, source=p, tag=100 + f) for p, bufs in recvs.items() for f, buf in enumerate(bufs)]
+
+    def post_sends(self, sends: dict[int, list[np.ndarray]]) -> list:
+        """The sends of :meth:`exchange_fields`, posted without waiting (``sends`` as there, not to
+        be written before :meth:`wait_all` of the requests returned)."""
+        return [self.comm.Isend(buf, dest=p, tag=100 + f) for p, bufs in sends.items() for f, buf in enumerate(bufs)]
+
+    def wait_all(self, requests: list) -> None:
+        """Until every request of :meth:`post_receives` and :meth:`post_sends` has completed."""
         self.MPI.Request.Waitall(requests)
 
     def abort(self, code: int = 1) -> None:

@@ -39,6 +39,7 @@ from sphwarp.kernels.neighbors import halo as halo_kernels
 from sphwarp.parallel import rows as particle_rows
 from sphwarp.parallel.decompose import box_distance, locate, parallel_bisect
 from sphwarp.parallel.halo import LAYERS, HaloExchange, RankPlan
+from sphwarp.parallel.overlap import OverlappedStep
 from sphwarp.run.watchdog import baseline_of
 from sphwarp.simulation import Simulation
 from sphwarp.stepping.state import Clock, Model, State
@@ -49,6 +50,10 @@ CLOCK_ARRAYS = ("time", "dt", "dt_cfl", "t_stop", "step", "dt_signal", "h_max", 
 
 #: a rebuild cuts the particles again where the owned counts differ from their mean by more than this
 IMBALANCE = 0.10
+#: whether a step overlaps the ghosts' exchange with the work that needs no ghost (overlap.py):
+#: None on CUDA devices only (on the CPU, whose launches run as they are made, it gains nothing;
+#: tests/mpi_runs.py sets it there)
+OVERLAP: bool | None = None
 
 #: the state fields a step reads of its input state (``Stepper.step``: ``begin_step``'s inputs;
 #: the rest, pressure, sound speed and the rates, it writes before it reads them), which the
@@ -65,9 +70,10 @@ def exchanged_fields(config) -> tuple[str, ...]:
             + (("distension",) if config.porosity else ()) + (("damage_tensor",) if config.tensor_damage else ()))
 
 
-class RankStepper(Stepper):
+class RankStepper(OverlappedStep, Stepper):
     """The one-device stepper whose time step is the minimum over the ranks (one allreduce a step,
-    which also carries the largest displacement since the decomposition)."""
+    which also carries the largest displacement since the decomposition), with the step around
+    the halo exchange of overlap.py."""
 
     comm = None
     probe: State | None = None  # the state the step writes (its positions measure the displacement)
@@ -202,6 +208,9 @@ class RankEngine:
         self.cuts = 0  # of which cut the particles again
         self.exchange_seconds = 0.0  # the ghosts' refresh (halo exchange), summed over steps (s)
         self.rebuild_seconds = 0.0  # the rebuilds (migration, cuts, ghosts, steppers), summed (s)
+        self.overlap = self.const.device.is_cuda if OVERLAP is None else bool(OVERLAP)
+        self.overlapped_steps = 0  # steps taken with the exchange overlapped (overlap.py)
+        self.early_gradient_steps = 0  # of them, with the interior rows' velocity gradient before its end
         from sphwarp.stepping.cpu_mode import SubnormalFlush
 
         self._subnormals = SubnormalFlush(self.const.device)
@@ -365,18 +374,32 @@ class RankEngine:
 
     # -- stepping -----------------------------------------------------------------------------
     def steps(self, n: int) -> None:
-        """(collective) ``n`` steps: before each the ghosts refreshed, after each the reduced dt;
-        a rebuild where particles moved too far."""
+        """(collective) ``n`` steps: before each the ghosts refreshed (with ``overlap``: during
+        the step's first launches, overlap.py), after each the reduced dt; a rebuild where
+        particles moved too far. ``exchange_seconds`` sums the host's time in the exchange."""
         import time
 
         with self._cpu_mode():
             for _ in range(n):
                 a, b = self.states
-                t = time.perf_counter()
-                self.halo.refresh([getattr(a, f) for f in self.exchanged])
-                self.exchange_seconds += time.perf_counter() - t
+                arrays = [getattr(a, f) for f in self.exchanged]
                 self.stepper.probe = b
-                self.stepper.step(a, b, self.clock)
+                t = time.perf_counter()
+                if self.overlap:
+                    self.halo.start(arrays)
+                    self.exchange_seconds += time.perf_counter() - t
+
+                    def finish(arrays=arrays):
+                        t = time.perf_counter()
+                        self.halo.finish(arrays)
+                        self.exchange_seconds += time.perf_counter() - t
+
+                    self.early_gradient_steps += self.stepper.step_overlapped(a, b, self.clock, finish)
+                    self.overlapped_steps += 1
+                else:
+                    self.halo.refresh(arrays)
+                    self.exchange_seconds += time.perf_counter() - t
+                    self.stepper.step(a, b, self.clock)
                 self.states = (b, a)
                 if self.stepper.redecompose_due:
                     self.rebuild()

@@ -135,15 +135,59 @@ class HaloExchange:
         construction) their owners' values."""
         import warp as wp
 
+        self._gather(arrays)
+        if self.n_send and self.cuda:
+            wp.synchronize_device(arrays[0].device)
+        self.comm.exchange_fields(self.sends, self.recvs)
+        self._store(arrays)
+
+    # -- the refresh in two halves, around work that needs no ghost (engine.py ``step_overlapped``) --
+    def start(self, arrays: list) -> None:
+        """The first half of :meth:`refresh`: the send rows gathered and, on CUDA, their copy to
+        the host queued on the device's stream, an event recorded after it; the receives posted.
+        Work launched after this on the device runs while :meth:`finish` waits for the messages;
+        it may write the owned rows of other arrays than ``arrays`` and must not read the ghost
+        rows of ``arrays``. The ghosts' host buffers are free here: the step before ended in a
+        host synchronisation (its time step's reduction), so the last copy out of them is done."""
+        import warp as wp
+
+        self._gather(arrays)
+        self._ready = None
+        if self.n_send and self.cuda:
+            if getattr(self, "_event", None) is None:
+                self._event = wp.Event(arrays[0].device)
+            self._ready = wp.get_stream(arrays[0].device).record_event(self._event)
+        self._receives = self.comm.post_receives(self.recvs)
+
+    def finish(self, arrays: list) -> None:
+        """The second half: the sends posted once the gathered rows are on the host (the event of
+        :meth:`start`; the device's later work goes on), every message waited for, the ghost rows
+        copied into ``arrays``."""
+        import warp as wp
+
+        if self._ready is not None:
+            wp.synchronize_event(self._ready)
+        self.comm.wait_all(self._receives + self.comm.post_sends(self.sends))
+        self._receives = []
+        self._store(arrays)
+
+    def _gather(self, arrays: list) -> None:
+        """The rows every peer's ghosts copy, into the send buffers (on CUDA: queued, with the
+        copies to the host)."""
+        import warp as wp
+
         if self.n_send:
             for a, dbuf, hbuf in zip(arrays, self.send_dev, self.send_host):
                 wp.launch(self.gather_for(a.dtype), dim=self.n_send, inputs=[a, self.send_index], outputs=[dbuf],
                           device=a.device)
                 if self.cuda:
                     wp.copy(hbuf, dbuf)
-            if self.cuda:
-                wp.synchronize_device(arrays[0].device)
-        self.comm.exchange_fields(self.sends, self.recvs)
+
+    def _store(self, arrays: list) -> None:
+        """The received rows into the ghost slots of ``arrays`` (scattered first where a peer's
+        ghosts are not consecutive)."""
+        import warp as wp
+
         for p, rows in self.scatter.items():
             for g, buf in zip(self.ghost_views, self.recvs[p]):
                 g[rows] = buf

@@ -490,28 +490,68 @@ class Stepper:
 
     def step(self, state_in: State, state_out: State, clock: Clock) -> None:
         """Advance ``state_in`` by ``clock.dt`` into ``state_out`` (kernels/physics/integrate.py)."""
+        # (two halves: a rank of a decomposed run launches the first over its owned and its ghost
+        # rows on either side of the halo exchange, sphwarp/parallel/engine.py ``step_overlapped``)
+        self.kick_drift(state_in, state_out, clock)
+        self.finish_step(state_in, state_out, clock)
+
+    def kick_drift(self, state_in: State, state_out: State, clock: Clock, first: int = 0,
+                   count: int | None = None) -> None:
+        """The step's first pass, begin_step (and guard_planes), over the rows ``first`` ..
+        ``first + count - 1`` (default: all). Rows from 0 take the whole arrays (a launch of
+        ``count`` threads, packing as the step does); rows from ``first`` > 0 views of the arrays
+        from there, without the packing (``pack_in_begin_step``: the caller packs those rows)."""
         K = self.k_integrate
-        dev, n = self.device, self.n
+        dev, n = self.device, self.n if count is None else count
         cfg = self.config
         m = self.model
+        rows = self._row_views(first, n)
+        pack = int(self.pack_in_begin_step and first == 0)
         # kick-drift of x, v, e; rho_n, S_n, h, D_n, flaws and plastic strain carried into
         # state_out, where rho and S are advanced inside evaluate_rates (at the half step) and
         # damage once after the rates (kernels/physics/damage.py).
         a, b = state_in, state_out
         wp.launch(K.begin_step, dim=n,
-                  inputs=[clock.dt, a.position, a.velocity, a.acceleration, m.constraint_mask, m.constraint_velocity,
-                          int(cfg.xsph > 0.0), a.xsph_velocity, a.internal_energy, a.energy_rate, a.density,
-                          a.density_carry, a.smoothing_length, a.deviatoric_stress, a.damage, a.active_flaws,
-                          a.plastic_strain, int(self.pack_in_begin_step), m.mass],
-                  outputs=[b.position, b.velocity, self.v_pred, b.internal_energy, self.e_pred, b.density,
-                           b.density_carry, b.smoothing_length, b.deviatoric_stress, b.damage, b.active_flaws,
-                           b.plastic_strain, self.packed_gradient], device=dev)
+                  inputs=[clock.dt, *rows(a.position, a.velocity, a.acceleration, m.constraint_mask,
+                                          m.constraint_velocity), int(cfg.xsph > 0.0),
+                          *rows(a.xsph_velocity, a.internal_energy, a.energy_rate, a.density, a.density_carry,
+                                a.smoothing_length, a.deviatoric_stress, a.damage, a.active_flaws, a.plastic_strain),
+                          pack, *rows(m.mass)],
+                  outputs=[*rows(b.position, b.velocity, self.v_pred, b.internal_energy, self.e_pred, b.density,
+                                 b.density_carry, b.smoothing_length, b.deviatoric_stress, b.damage, b.active_flaws,
+                                 b.plastic_strain), self.packed_gradient], device=dev)
         if self.has_planes:  # no particle behind a mirror plane (kernels/physics/boundary.py guard_planes)
             wp.launch(self.k_boundary.guard_planes, dim=n,
-                      inputs=[clock.dt, m.planes, a.position, a.velocity, m.constraint_mask,
-                              int(self.pack_in_begin_step)],
-                      outputs=[b.position, b.velocity, self.v_pred, b.internal_energy, self.e_pred,
+                      inputs=[clock.dt, m.planes, *rows(a.position, a.velocity, m.constraint_mask), pack],
+                      outputs=[*rows(b.position, b.velocity, self.v_pred, b.internal_energy, self.e_pred),
                                self.packed_gradient], device=dev)
+
+    def _row_views(self, first: int, count: int):
+        """``rows(*arrays)``: the arrays themselves for ``first`` = 0, else their views of rows
+        ``first`` .. ``first + count - 1`` (made once per array and range)."""
+        if first == 0:
+            return lambda *arrays: arrays
+        views = self._scratch.setdefault(("row_views", first, count), {})
+
+        def rows(*arrays):
+            out = []
+            for arr in arrays:
+                view = views.get(id(arr))
+                if view is None or view[0] is not arr:
+                    view = views[id(arr)] = (arr, arr[first:first + count])
+                out.append(view[1])
+            return out
+
+        return rows
+
+    def finish_step(self, state_in: State, state_out: State, clock: Clock) -> None:
+        """The rest of a step after :meth:`kick_drift`: the clock, the rates at the new positions,
+        the final kick and the next dt."""
+        K = self.k_integrate
+        dev, n = self.device, self.n
+        cfg = self.config
+        m = self.model
+        a, b = state_in, state_out
         wp.launch(K.advance_time, dim=1, inputs=[clock.dt, clock.t_stop], outputs=[clock.time, clock.step],
                   device=dev)
         if cfg.porosity:  # alpha_n carried into state_out, compacted there by update_particles
