@@ -12,7 +12,8 @@ migrate to the box's rank (one all-to-all); when the owned counts then differ fr
 more than 10 % the particles are cut again (decompose.py ``parallel_bisect``, reductions only)
 and migrate to their new ranks; then each rank sends each other rank its particles within the
 halo of that rank's box (the ghosts; halo.py) and builds a fresh stepper. Between rebuilds a
-step is: the ghosts refreshed from their owners, the one-device step of
+step is: the ghosts refreshed from their owners (on CUDA while the step's launches that need no
+ghost run: overlap.py, ``OVERLAP``), the one-device step of
 sphwarp/stepping/stepper.py over owned and ghost particles, whose time step comes from one
 reduction over the ranks of the owned particles' CFL and damage limits (:class:`RankStepper`):
 ghosts stay out of the momentum loop's dt reduction (``Stepper.signal_rows``) and carry no

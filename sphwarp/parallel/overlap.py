@@ -102,7 +102,7 @@ class OverlappedStep:
         """The split's device arrays (made at the first split): per list row whether it is
         interior and the two copies of the counts; the build count the interior rows were found
         at (-1: none yet); a ``Neighbours`` struct for the launches with those counts."""
-        if self._split_state is None:
+        if self._split_state is None or self._split_state.interior.shape[0] != self.n:
             zeros = dict(dtype=wp.int32, device=self.device)
             skip = overlap_kernels.SKIP
             self._split_state = SimpleNamespace(
