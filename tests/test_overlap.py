@@ -121,20 +121,21 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_the_overlapped_step_is_the_plain_step(case):
+def test_the_overlapped_step_is_the_plain_step(case, device):
     """The first half of the particles owned, the rest taken for ghosts: ``step_overlapped``
     (interior rows of the velocity gradient before the exchange's end, the list rebuilt on the
-    device at some steps) against ``step``, every state field and the clock to the bit."""
+    device at some steps) against ``step``, every state field and the clock to the bit (on CUDA
+    too: the launches are the CUDA build's, with its lanes)."""
     path, overrides, steps = CASES[case]
-    sim = Simulation.from_file(path, overrides=overrides, device="cpu")
+    sim = Simulation.from_file(path, overrides=overrides, device=device)
     n = sim.n_particles
     runs = []
     for overlapped in (False, True):
         st = RankStepper(sim.model, sim.config, h_max=sim.initial_h_max, launch=sim.launch)
         st.comm, st.signal_rows = SerialComm(), n // 2
-        states = [State(n, sim.precision, "cpu", sim.config.tensor_damage) for _ in range(2)]
+        states = [State(n, sim.precision, sim.device, sim.config.tensor_damage) for _ in range(2)]
         states[0].copy_from(sim.state)
-        clock = Clock(sim.precision, "cpu")
+        clock = Clock(sim.precision, sim.device)
         for name in ("time", "dt", "dt_cfl", "t_stop", "step", "dt_signal", "h_max"):
             wp.copy(getattr(clock, name), getattr(sim.clock, name))
         early = 0
@@ -155,3 +156,63 @@ def test_the_overlapped_step_is_the_plain_step(case):
         assert np.array_equal(getattr(got, name).numpy(), arr.numpy()), name
     for name in ("time", "dt", "step", "dt_signal"):
         assert np.array_equal(getattr(clock, name).numpy(), getattr(ref_clock, name).numpy()), name
+
+
+class Loopback:
+    """A comm whose one peer (rank 1) is itself: what is sent to it arrives in its receive buffers."""
+
+    def post_receives(self, recvs):
+        self.recvs = recvs
+        return []
+
+    def post_sends(self, sends):
+        for p, bufs in sends.items():
+            for f, buf in enumerate(bufs):
+                self.recvs[p][f][...] = buf
+        return []
+
+    def wait_all(self, requests):
+        pass
+
+    def exchange_fields(self, sends, recvs):
+        self.post_receives(recvs)
+        self.post_sends(sends)
+
+
+@pytest.mark.parametrize("consecutive", [True, False], ids=["consecutive", "scattered"])
+def test_the_exchange_in_two_halves_is_the_refresh(rng, device, consecutive):
+    """``HaloExchange.start`` + ``finish`` (on CUDA: the copies on the exchange's stream, events
+    between it and the device's) against ``refresh`` and the plan: ghost slot recv[k] takes owned
+    slot send[k], with a launch that writes another array's owned rows between the halves."""
+    from sphwarp.kernels.neighbors import reorder as reorder_kernels
+    from sphwarp.parallel.halo import HaloExchange, RankPlan
+
+    T = real_types("float64")
+    n_owned, n_ghosts = 10, 4
+    send = np.array([2, 5, 7, 3])
+    recv = n_owned + (np.arange(n_ghosts) if consecutive else np.array([2, 0, 3, 1]))
+    plan = RankPlan(owned=np.arange(n_owned), ghosts=np.arange(n_owned, n_owned + n_ghosts), recv={1: recv},
+                    send={1: send})
+    gathers = reorder_kernels.build("float64").gathers
+
+    def gather_for(dtype):
+        return next(k for key, k in gathers.items() if wp.types.types_equal(dtype, key))
+
+    def fields():
+        return [wp.array(rng.normal(size=(n_owned + n_ghosts, 3)), dtype=T.vec3, device=device),
+                wp.array(rng.normal(size=n_owned + n_ghosts), dtype=T.Real, device=device)]
+
+    ref, got = fields(), fields()
+    for a, b in zip(got, ref):
+        wp.copy(a, b)
+    halo = HaloExchange(Loopback(), plan, ref, gather_for)
+    halo.refresh(ref)
+    other = wp.zeros(n_owned + n_ghosts, dtype=T.Real, device=device)
+    for _ in range(2):  # (the second: the exchange's stream and events made already)
+        halo.start(got)
+        other.fill_(1.0)  # work of the device between the halves
+        halo.finish(got)
+    for a, b in zip(got, ref):
+        values = b.numpy()
+        assert np.array_equal(a.numpy(), values)
+        assert np.array_equal(values[recv], values[send])

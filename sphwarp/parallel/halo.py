@@ -144,48 +144,67 @@ class HaloExchange:
     # -- the refresh in two halves, around work that needs no ghost (engine.py ``step_overlapped``) --
     def start(self, arrays: list) -> None:
         """The first half of :meth:`refresh`: the send rows gathered and, on CUDA, their copy to
-        the host queued on the device's stream, an event recorded after it; the receives posted.
-        Work launched after this on the device runs while :meth:`finish` waits for the messages;
-        it may write the owned rows of other arrays than ``arrays`` and must not read the ghost
-        rows of ``arrays``. The ghosts' host buffers are free here: the step before ended in a
-        host synchronisation (its time step's reduction), so the last copy out of them is done."""
-        import warp as wp
-
-        self._gather(arrays)
-        self._ready = None
-        if self.n_send and self.cuda:
-            if getattr(self, "_event", None) is None:
-                self._event = wp.Event(arrays[0].device)
-            self._ready = wp.get_stream(arrays[0].device).record_event(self._event)
+        the host queued on a stream of the exchange's own (after the gathers, an event), so that
+        the device's work launched after this runs beside the copies and while :meth:`finish`
+        waits for the messages; the receives posted. That work may write the owned rows of other
+        arrays than ``arrays`` and must not read the ghost rows of ``arrays``. The ghosts' host
+        buffers are free here: the step before ended in a host synchronisation (its time step's
+        reduction), so the last copy out of them is done."""
+        stream = self._copy_stream(arrays)
+        self._gather(arrays, stream)
+        self._ready = self._record(stream, "sent") if stream is not None and self.n_send else None
         self._receives = self.comm.post_receives(self.recvs)
 
     def finish(self, arrays: list) -> None:
         """The second half: the sends posted once the gathered rows are on the host (the event of
-        :meth:`start`; the device's later work goes on), every message waited for, the ghost rows
-        copied into ``arrays``."""
+        :meth:`start`; the device's work goes on), every message waited for, the ghost rows
+        copied into ``arrays`` (on CUDA on the exchange's stream, which the device's stream then
+        waits for: what is launched after this sees the ghosts)."""
         import warp as wp
 
         if self._ready is not None:
             wp.synchronize_event(self._ready)
         self.comm.wait_all(self._receives + self.comm.post_sends(self.sends))
         self._receives = []
-        self._store(arrays)
+        self._store(arrays, self._copy_stream(arrays))
 
-    def _gather(self, arrays: list) -> None:
-        """The rows every peer's ghosts copy, into the send buffers (on CUDA: queued, with the
-        copies to the host)."""
+    def _copy_stream(self, arrays: list):
+        """The CUDA stream of the two halves' copies (made once), None on the CPU."""
         import warp as wp
 
-        if self.n_send:
-            for a, dbuf, hbuf in zip(arrays, self.send_dev, self.send_host):
-                wp.launch(self.gather_for(a.dtype), dim=self.n_send, inputs=[a, self.send_index], outputs=[dbuf],
-                          device=a.device)
-                if self.cuda:
-                    wp.copy(hbuf, dbuf)
+        if not self.cuda:
+            return None
+        if getattr(self, "_stream", None) is None:
+            self._stream, self._events = wp.Stream(arrays[0].device), {}
+        return self._stream
 
-    def _store(self, arrays: list) -> None:
+    def _record(self, stream, name: str):
+        """An event (one per ``name``, made once) recorded on ``stream`` now."""
+        import warp as wp
+
+        if name not in self._events:
+            self._events[name] = wp.Event(stream.device)
+        return stream.record_event(self._events[name])
+
+    def _gather(self, arrays: list, stream=None) -> None:
+        """The rows every peer's ghosts copy, into the send buffers (on CUDA: queued, with the
+        copies to the host; with ``stream``, those on it once the gathers are done)."""
+        import warp as wp
+
+        if not self.n_send:
+            return
+        for a, dbuf in zip(arrays, self.send_dev):
+            wp.launch(self.gather_for(a.dtype), dim=self.n_send, inputs=[a, self.send_index], outputs=[dbuf],
+                      device=a.device)
+        if self.cuda:
+            if stream is not None:
+                stream.wait_event(self._record(wp.get_stream(arrays[0].device), "gathered"))
+            for dbuf, hbuf in zip(self.send_dev, self.send_host):
+                wp.copy(hbuf, dbuf, stream=stream)
+
+    def _store(self, arrays: list, stream=None) -> None:
         """The received rows into the ghost slots of ``arrays`` (scattered first where a peer's
-        ghosts are not consecutive)."""
+        ghosts are not consecutive); with ``stream``, copied on it, the device's stream waiting."""
         import warp as wp
 
         for p, rows in self.scatter.items():
@@ -193,4 +212,6 @@ class HaloExchange:
                 g[rows] = buf
         if self.n_ghosts:
             for a, g in zip(arrays, self.ghost_host):
-                wp.copy(a, g, dest_offset=self.n_owned, count=self.n_ghosts)
+                wp.copy(a, g, dest_offset=self.n_owned, count=self.n_ghosts, stream=stream)
+            if stream is not None:
+                wp.get_stream(arrays[0].device).wait_event(self._record(stream, "stored"))
