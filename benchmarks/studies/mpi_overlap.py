@@ -39,7 +39,7 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
     p.add_argument("--device", default="cuda")
     p.add_argument("--order", default="off,on", help="the settings in the order run, comma-separated")
-    p.add_argument("--timeout", type=float, default=200.0, help="seconds per job")
+    p.add_argument("--timeout", type=float, default=280.0, help="seconds per job")
     args = p.parse_args(argv)
     base = Path(tempfile.mkdtemp(prefix="mpi_overlap_"))
     rows = []
