@@ -19,9 +19,10 @@ its end, halo.py ``HaloExchange.start`` / ``finish``):
 Then the exchange's end (the ghost rows of the input state copied in), begin_step of the ghost
 rows (and their packed data, kernels/neighbors/overlap.py ``pack_rows``), and the rest of the
 one-device step (sphwarp/stepping/stepper.py ``finish_step``), whose velocity-gradient loop
-evaluates the rows not done early (:meth:`OverlappedStep.eval_velocity_gradient`). Each row of
-each pass is computed once, from the same inputs in the same order as in the step without the
-overlap: the two agree to the bit (tests/test_parallel.py).
+evaluates the rows not done early (:meth:`OverlappedStep.eval_velocity_gradient`). Each row's
+result comes from one evaluation with the same inputs in the same order as in the step without
+the overlap (on a step that rebuilds the list, the one after the exchange): the two agree to the
+bit (tests/test_parallel.py, tests/test_overlap.py).
 
 Everything else of a step reads the neighbours' fields of this step (the per-particle pass reads
 the velocity gradient, the momentum loop its results at every neighbour), so it follows the
