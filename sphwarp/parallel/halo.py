@@ -141,7 +141,7 @@ class HaloExchange:
         self.comm.exchange_fields(self.sends, self.recvs)
         self._store(arrays)
 
-    # -- the refresh in two halves, around work that needs no ghost (engine.py ``step_overlapped``) --
+    # -- the refresh in two halves, around work that needs no ghost (overlap.py ``step_overlapped``) --
     def start(self, arrays: list) -> None:
         """The first half of :meth:`refresh`: the send rows gathered and, on CUDA, their copy to
         the host queued on a stream of the exchange's own (after the gathers, an event), so that

@@ -491,7 +491,7 @@ class Stepper:
     def step(self, state_in: State, state_out: State, clock: Clock) -> None:
         """Advance ``state_in`` by ``clock.dt`` into ``state_out`` (kernels/physics/integrate.py)."""
         # (two halves: a rank of a decomposed run launches the first over its owned and its ghost
-        # rows on either side of the halo exchange, sphwarp/parallel/engine.py ``step_overlapped``)
+        # rows on either side of the halo exchange, sphwarp/parallel/overlap.py ``step_overlapped``)
         self.kick_drift(state_in, state_out, clock)
         self.finish_step(state_in, state_out, clock)
 
