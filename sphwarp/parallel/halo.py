@@ -85,7 +85,8 @@ class HaloExchange:
     into the ghosts' host buffer where the peer's ghosts take consecutive slots (as a rebuild gives
     them, engine.py), else into a buffer scattered to their slots; then each field's ghost rows
     copied into the array's ghost slots (n_owned, n_owned + 1, ...) in one copy. On the CPU the
-    send buffers are the device buffers."""
+    send buffers are the device buffers. :meth:`refresh` does it at once; :meth:`start` and
+    :meth:`finish` in two halves, between which the device works (overlap.py)."""
 
     def __init__(self, comm, plan: RankPlan, arrays: list, gather_for):
         import warp as wp
