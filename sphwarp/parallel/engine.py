@@ -49,6 +49,11 @@ from sphwarp.stepping.stepper import Stepper
 CLOCK_ARRAYS = ("time", "dt", "dt_cfl", "t_stop", "step", "dt_signal", "h_max", "reordered_at")
 
 
+#: the phases of a rebuild (:meth:`RankEngine.rebuild`) whose wall times ``RankEngine.rebuild_phases``
+#: sums (s): the owned particles to the host, their migration by box, the counts and a new cut with its
+#: migration, the ghosts' selection and exchange, the device arrays, model, states, stepper and halo exchange
+REBUILD_PHASES = ("rows", "migrate", "cut", "ghosts", "build")
+
 #: a rebuild cuts the particles again where the owned counts differ from their mean by more than this
 IMBALANCE = 0.10
 #: whether a step overlaps the ghosts' exchange with the work that needs no ghost (overlap.py):
@@ -212,6 +217,7 @@ class RankEngine:
         self.overlap = self.const.device.is_cuda if OVERLAP is None else bool(OVERLAP)
         self.overlapped_steps = 0  # steps taken with the exchange overlapped (overlap.py)
         self.early_gradient_steps = 0  # of them, with the interior rows' velocity gradient before its end
+        self.rebuild_phases = dict.fromkeys(REBUILD_PHASES, 0.0)  # rebuild_seconds by phase, summed (s)
         from sphwarp.stepping.cpu_mode import SubnormalFlush
 
         self._subnormals = SubnormalFlush(self.const.device)
@@ -290,18 +296,29 @@ class RankEngine:
         import time
 
         t0 = time.perf_counter()
+        phases, mark = self.rebuild_phases, t0
+
+        def lap(phase: str) -> None:
+            nonlocal mark
+            now = time.perf_counter()
+            phases[phase] += now - mark
+            mark = now
+
         comm = self.comm
         rows = self.owned_rows() if rows is None else rows
+        lap("rows")
         if self.boxes is not None and not cut:
             dest = locate(rows["position"].astype(np.float64), self.boxes)
             dest[dest < 0] = comm.rank  # (a position that is not finite: the watchdog names it)
             rows = self._migrate(rows, dest)
+        lap("migrate")
         counts = np.array(comm.allgather(particle_rows.size(rows)), dtype=np.float64)
         if cut or counts.max() > (1.0 + IMBALANCE) * counts.mean():
             x = rows["position"].astype(np.float64)
             labels, self.boxes = parallel_bisect(comm, x, rows["gid"], comm.size, self.const.dimension)
             rows = self._migrate(rows, labels)
             self.cuts += 1
+        lap("cut")
         self._size_halo(float(self.clock.h_max.numpy()[0]))
         x = rows["position"].astype(np.float64)
         send, payload = {}, []
@@ -326,8 +343,11 @@ class RankEngine:
         local = particle_rows.concat([rows, *ghost_sets])
         plan = RankPlan(owned=rows["gid"], ghosts=local["gid"][n_owned:], recv=recv, send=send)
         x0 = rows["position"]
+        lap("ghosts")
         self._build(local, n_owned, plan, x0, self.h_max)
         self.stepper.refresh_neighbor_list()
+        wp.synchronize_device(self.const.device)  # (the uploads done: the phase's true cost)
+        lap("build")
         self.decompositions += 1
         self.rebuild_seconds += time.perf_counter() - t0
 
