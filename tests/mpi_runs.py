@@ -12,6 +12,10 @@
     mpiexec -n N python tests/mpi_runs.py overlap-on|overlap-off SCENARIO OUT [KEY=VALUE ...]
         the run (as ``run``) with the halo exchange overlapped (sphwarp/parallel/overlap.py) or
         not, on the CPU too; rank 0 reports how many steps overlapped.
+    mpiexec -n 2 python tests/mpi_runs.py shift SCENARIO OUT [KEY=VALUE ...]
+        the run (as ``run``) with the cut between the two ranks moved by one halo width before
+        every rebuild after the start (alternately up and down: the particles in between migrate,
+        then the counts call for a new cut), the particles that migrated printed at the end.
 """
 
 import sys
@@ -97,6 +101,30 @@ def overlap(on: bool, scenario: str, out: str, overrides: list[str]) -> int:
     return cli.main(argv + [a for o in overrides for a in ("--set", o)])
 
 
+def shift(scenario: str, out: str, overrides: list[str]) -> int:
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks" / "studies"))
+    from mpi_rebuild import shift_cut
+
+    rebuild, engines = engine.RankEngine.rebuild, []
+
+    def shifted(self, rows=None, cut=False):
+        if self.boxes is not None and rows is None and not cut:
+            shift_cut(self, self.width * (1 if self.decompositions % 2 else -1))
+        engines[:] = [self]
+        return rebuild(self, rows, cut)
+
+    engine.RankEngine.rebuild = shifted
+    argv = ["run", scenario, "--out", out, "--no-progress", "--device", "cpu"]
+    code = cli.main(argv + [a for o in overrides for a in ("--set", o)])
+    comm = world()
+    migrated = comm.allreduce([float(engines[0].migrated)] if engines else [0.0])[0]
+    if comm.rank == 0:
+        print(f"shift: {int(migrated)} particles migrated", file=sys.stderr)
+    return code
+
+
 if __name__ == "__main__":
     mode, scenario, out = sys.argv[1:4]
     if mode == "firststep":
@@ -107,4 +135,6 @@ if __name__ == "__main__":
         sys.exit(overlap(mode == "overlap-on", scenario, out, sys.argv[4:]))
     if mode == "recut":
         sys.exit(recut(scenario, out, sys.argv[4:]))
+    if mode == "shift":
+        sys.exit(shift(scenario, out, sys.argv[4:]))
     sys.exit(interrupt(scenario, out, int(sys.argv[4]), sys.argv[5:]))

@@ -93,6 +93,56 @@ def test_ghosts_cover_the_two_layers_and_the_exchange_lists_match():
             assert np.array_equal(plan.slots[idx], sent)
 
 
+def test_box_tests_skip_infinite_sides_and_give_the_whole_formulas_bits():
+    """decompose.py ``locate`` and ``box_distance`` test only a box's finite sides (a bisection's
+    boxes have few); they give exactly the whole formulas' results, for points with coordinates
+    that are not finite or overflow too."""
+    rng = np.random.default_rng(11)
+    x = rng.normal(size=(3000, 3)) * [3.0, 1.0, 0.2]
+    y = 1.3 * x + 0.01
+    y[::97] = np.nan
+    y[5::101, 1] = np.inf
+    y[7::103, 2] = -np.inf
+    y[11::91] = 1e308
+    for parts in (1, 2, 3, 7):
+        _, boxes = bisect(x, parts)
+        whole = np.full(y.shape[0], -1, dtype=np.int32)
+        with np.errstate(invalid="ignore", over="ignore"):  # (the odd points)
+            for r in range(parts):
+                inside = np.all((y >= boxes[r, 0]) & ((y < boxes[r, 1]) | np.isposinf(boxes[r, 1])), axis=1)
+                whole[(whole < 0) & inside] = r
+                d = np.maximum(boxes[r, 0] - y, 0.0) + np.maximum(y - boxes[r, 1], 0.0)
+                assert np.array_equal(box_distance(y, boxes[r]), np.sqrt((d * d).sum(axis=1)), equal_nan=True)
+            assert np.array_equal(locate(y, boxes), whole)
+
+
+def test_particle_rows_travel_as_bytes_and_come_back_the_same():
+    """rows.py ``pack`` / ``unpack`` (a rebuild's migrants and ghosts, one Alltoallv): sets of every
+    column with their flaws, an empty set and None, one after the other, come back the same
+    (dtypes, shapes, values), every column aligned in the buffer; the one-rank ``alltoallv``."""
+    from sphwarp.parallel import rows as particle_rows
+
+    setup = host_setup(load_scenario_coarse(), "cpu", (0, 1))
+    rows = block_rows(setup, "float64")
+    assert rows["flaw_count"].sum() > 0
+    sets = [particle_rows.take(rows, np.arange(5, 12)), None, particle_rows.take(rows, np.arange(0)),
+            particle_rows.take(rows, [3, 40, 41], flaws=False)]
+    buffer, counts = particle_rows.pack(sets)
+    got, got_counts = SerialComm().alltoallv(buffer, counts)
+    back = particle_rows.unpack(got, got_counts, rows)
+    assert back[1] is None and back[2] is None and counts[2] == 0 and (counts % 8 == 0).all()
+    for s, b in ((sets[0], back[0]), (sets[3], back[3])):
+        for name in (*particle_rows.names(rows), "flaws"):
+            assert b[name].dtype == s[name].dtype and np.array_equal(b[name], s[name]), name
+            assert b[name].ctypes.data % min(8, b[name].dtype.itemsize) == 0, name
+
+
+def load_scenario_coarse():
+    from sphwarp.setup.scenario import load_scenario
+
+    return load_scenario(ROOT / "scenarios" / "basalt_bullet_300_3d.toml", ["bodies.0.dx=4e-3", "bodies.1.dx=4e-3"])
+
+
 @pytest.mark.parametrize("flaws", [[], ["materials.brittle_basalt.flaw_factor=2"],
                                    ['materials.brittle_basalt.flaw_model="probabilistic"']],
                          ids=["explicit", "explicit-factor-2", "probabilistic"])
@@ -217,25 +267,51 @@ BULLET_SHORT = ['simulation.precision="float64"', "bodies.0.dx=2e-3", "bodies.1.
                 "simulation.t_end=1e-5", "simulation.output_interval=1e-5"]
 
 
+@pytest.fixture(scope="module")
+def bullet(tmp_path_factory):
+    """The coarse bullet (BULLET_SHORT) on one rank: its output folder."""
+    out = tmp_path_factory.mktemp("bullet") / "bNone"
+    one = _mpi(["run", str(BULLET), "--out", str(out), "--no-progress", "--device", "cpu",
+                *[a for o in BULLET_SHORT for a in ("--set", o)]])
+    assert one.returncode == 0, one.stderr
+    return out
+
+
 @needs_mpi
-def test_the_3d_bullet_over_two_ranks_agrees_with_one(tmp_path):
+def test_the_3d_bullet_over_two_ranks_agrees_with_one(bullet, tmp_path):
     """3D, strength, corrected gradients, artificial stress and Grady-Kipp damage with explicit
     flaws (the ghosts carry none: their owners' damage limits the step): 2 ranks within 1e-10 of
     one rank, damage and the step count included (measured 1.2e-13). The 2 ranks cut the particles
     by count again at every rebuild (tests/mpi_runs.py ``recut``), not only past 10 % imbalance:
     the collective cut of particles that have migrated, and the second migration after it."""
-    one = _mpi(["run", str(BULLET), "--out", str(tmp_path / "bNone"), "--no-progress", "--device", "cpu",
-                *[a for o in BULLET_SHORT for a in ("--set", o)]])
-    assert one.returncode == 0, one.stderr
     two = _mpi([str(ROOT / "tests" / "mpi_runs.py"), "recut", str(BULLET), str(tmp_path / "b2"), *BULLET_SHORT], ranks=2)
     assert two.returncode == 0, two.stderr
     rebuilds, cuts = (int(v) for v in re.search(r"(\d+) rebuilds \(migration, ghosts\), (\d+) cuts", two.stderr).groups())
     assert cuts == rebuilds >= 2, two.stderr
-    ref, got = _snapshots(tmp_path / "bNone"), _snapshots(tmp_path / "b2")
+    ref, got = _snapshots(bullet), _snapshots(tmp_path / "b2")
     assert ref.keys() == got.keys()
     for name, values in ref.items():
         assert np.abs(got[name] - values).max() <= 1e-10 * max(np.abs(values).max(), 1e-300), name
-    assert [r["step"] for r in _diagnostics(tmp_path / "b2")] == [r["step"] for r in _diagnostics(tmp_path / "bNone")]
+    assert [r["step"] for r in _diagnostics(tmp_path / "b2")] == [r["step"] for r in _diagnostics(bullet)]
+
+
+@needs_mpi
+def test_the_3d_bullet_with_particles_migrating_at_every_rebuild_agrees_with_one(bullet, tmp_path):
+    """The coarse bullet on 2 ranks whose cut moves by one halo width before every rebuild
+    (tests/mpi_runs.py ``shift``): hundreds of particles with their flaws, damage and history
+    migrate each time, taken from and put into the device arrays (engine.py ``_Resident``), the
+    counts then call for a new cut; within 1e-10 of one rank (as the test above), the same steps
+    (measured: 1,176 of the 2,904 particles migrated at the rebuild after the start, 1.2e-13)."""
+    two = _mpi([str(ROOT / "tests" / "mpi_runs.py"), "shift", str(BULLET), str(tmp_path / "s2"), *BULLET_SHORT], ranks=2)
+    assert two.returncode == 0, two.stderr
+    rebuilds, cuts = (int(v) for v in re.search(r"(\d+) rebuilds \(migration, ghosts\), (\d+) cuts", two.stderr).groups())
+    migrated = int(re.search(r"shift: (\d+) particles migrated", two.stderr).group(1))
+    assert rebuilds >= 2 and cuts >= 2 and migrated >= 100 * (rebuilds - 1), two.stderr
+    ref, got = _snapshots(bullet), _snapshots(tmp_path / "s2")
+    assert ref.keys() == got.keys()
+    for name, values in ref.items():
+        assert np.abs(got[name] - values).max() <= 1e-10 * max(np.abs(values).max(), 1e-300), name
+    assert [r["step"] for r in _diagnostics(tmp_path / "s2")] == [r["step"] for r in _diagnostics(bullet)]
 
 
 BLOCK_ON_A_FLOOR = """[simulation]

@@ -1,7 +1,7 @@
 """What a rebuild of a decomposed run costs, by phase (sphwarp/parallel/engine.py ``RankEngine.rebuild``).
 
     mpiexec -n 2 python benchmarks/studies/mpi_rebuild.py [--device cpu|cuda] [--dx 1e-3] [--rebuilds 5]
-                                                          [--steps 3] [--precision float32]
+                                                          [--steps 3] [--precision float32] [--cut] [--shift 1]
                                                           [--dump FILE.npz] [--compare FILE.npz]
 
 The 3D basalt bullet (scenarios/basalt_bullet_300_3d.toml; about 1.3e5 particles at dx = 1 mm,
@@ -9,11 +9,15 @@ The 3D basalt bullet (scenarios/basalt_bullet_300_3d.toml; about 1.3e5 particles
 particles: sphwarp/parallel/start.py), then: ``--steps`` steps and one rebuild untimed (kernel
 loading), then ``--rebuilds`` times ``--steps`` steps followed by a forced rebuild (migration by
 box, a new cut where the counts are out of balance, the ghosts, the rank's device arrays and
-stepper). Printed: the seconds per rebuild by phase (the engine's ``rebuild_phases``: ``rows``
-the owned particles to the host, ``migrate`` their migration by box, ``cut`` the counts and any
-new cut with its migration, ``ghosts`` their selection and exchange, ``build`` the device arrays,
-model, states, stepper and halo exchange) on rank 0 and the largest over the ranks; the wall
-time of the first step after a rebuild (the neighbour list built anew) and of the later steps.
+stepper); ``--cut``: a new cut at every timed rebuild; ``--shift``: the cut between two ranks
+moved before every timed rebuild by that many halo widths, alternately up and down, so that the
+particles in between migrate. Printed: the particles that migrated, the seconds per rebuild by
+phase (the engine's ``rebuild_phases``, engine.py ``REBUILD_PHASES``: ``rows`` what the host
+reads of the owned particles, ``migrate`` their migration by box, ``cut`` the counts and any new
+cut with its migration, ``ghosts`` their selection and exchange, ``arrays`` the new device arrays,
+``stepper`` the new stepper, ``exchange`` the new halo exchange; a commit before the phases were
+split prints one ``build``) on rank 0 and the largest over the ranks; the wall time of the first
+step after a rebuild (the neighbour list built anew) and of the later steps.
 ``--dump`` writes the final state fields in the scenario's particle order; ``--compare`` prints
 their largest difference from an earlier dump, relative to each field's largest value (0: the
 same bits). Run without mpiexec, the script starts itself under mpiexec with ``--ranks`` ranks
@@ -68,6 +72,19 @@ def timed_steps(engine, n: int) -> float:
     return time.perf_counter() - t
 
 
+def shift_cut(engine, distance: float) -> None:
+    """Move the face between box 0 and the box above it along the cut's axis by ``distance`` (m),
+    on every rank alike (two ranks: the boxes still tile space), so that the particles between
+    the old and the new face migrate at the next rebuild."""
+    boxes = engine.boxes
+    for q in range(1, boxes.shape[0]):
+        for a in range(3):
+            if np.isfinite(boxes[0, 1, a]) and boxes[0, 1, a] == boxes[q, 0, a]:
+                boxes[0, 1, a] += distance
+                boxes[q, 0, a] += distance
+                return
+
+
 def worker(comm, args) -> None:
     from sphwarp.parallel.engine import REBUILD_PHASES
 
@@ -79,13 +96,15 @@ def worker(comm, args) -> None:
     engine.rebuild()
     timed_steps(engine, 1)
     before = dict(engine.rebuild_phases)
-    count0, total0 = engine.decompositions, engine.rebuild_seconds
+    count0, total0, migrated0 = engine.decompositions, engine.rebuild_seconds, getattr(engine, "migrated", 0)
     first, later = [], []
     for _ in range(args.rebuilds):
         if args.steps > 1:
             later.append(timed_steps(engine, args.steps - 1) / (args.steps - 1))
+        if args.shift:
+            shift_cut(engine, args.shift * engine.width * (1 if len(first) % 2 == 0 else -1))
         comm.barrier()  # (the ranks' steps done: no waiting for a slower rank in the phases)
-        engine.rebuild()
+        engine.rebuild(cut=args.cut)
         first.append(timed_steps(engine, 1))
     count = engine.decompositions - count0
     mine = {phase: (engine.rebuild_phases[phase] - before[phase]) / count for phase in REBUILD_PHASES}
@@ -93,7 +112,7 @@ def worker(comm, args) -> None:
     mine["first step"] = float(np.median(first))
     mine["later step"] = float(np.median(later)) if later else float("nan")
     everyone = comm.gather(mine)
-    counts = comm.gather((engine.n_owned, engine.n - engine.n_owned))
+    counts = comm.gather((engine.n_owned, engine.n - engine.n_owned, getattr(engine, "migrated", 0) - migrated0))
     fields = engine.gather_outputs("field", FIELDS) if (args.dump or args.compare) else None
     if comm.rank != 0:
         return
@@ -101,7 +120,8 @@ def worker(comm, args) -> None:
 
     print(f"{n_particles} particles over {comm.size} ranks on {engine.const.device} "
           f"({wp.get_device(engine.const.device).name}), {args.precision}, setup {setup:.1f} s; owned/ghosts per rank: "
-          + ", ".join(f"{o}/{g}" for o, g in counts) + f"; {count} rebuilds, {args.steps} steps apart", flush=True)
+          + ", ".join(f"{o}/{g}" for o, g, _ in counts) + f"; {count} rebuilds, {args.steps} steps apart; "
+          f"{sum(m for _, _, m in counts)} particles migrated", flush=True)
     rows = [*REBUILD_PHASES, "total", "first step", "later step"]
     print("| phase | rank 0 (s) | max over ranks (s) |\n|---|---|---|")
     for name in rows:
@@ -127,6 +147,10 @@ def main(argv=None) -> None:
     p.add_argument("--rebuilds", type=int, default=5, help="timed rebuilds")
     p.add_argument("--steps", type=int, default=3, help="steps before each rebuild")
     p.add_argument("--precision", default="float32", choices=("float32", "float64"))
+    p.add_argument("--cut", action="store_true", help="cut the particles anew at every timed rebuild")
+    p.add_argument("--shift", type=float, default=0.0,
+                   help="before each timed rebuild, move the cut by this many halo widths (alternately up and "
+                        "down), so that particles migrate (two ranks)")
     p.add_argument("--ranks", type=int, default=2, help="ranks, where the script starts mpiexec itself")
     p.add_argument("--dump", default=None, help="write the final fields here (.npz)")
     p.add_argument("--compare", default=None, help="compare the final fields with this earlier dump (.npz)")

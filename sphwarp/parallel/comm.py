@@ -29,8 +29,8 @@ class SerialComm:
     def allgather(self, value):
         return [value]
 
-    def alltoall(self, values):
-        return list(values)
+    def alltoallv(self, send: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return send, np.asarray(counts, dtype=np.int64)
 
     def allreduce(self, values: np.ndarray, op: str = "sum") -> np.ndarray:
         return np.array(values, dtype=np.float64)
@@ -47,7 +47,8 @@ class SerialComm:
 
 class MPIComm:
     """A wrapper of mpi4py's ``COMM_WORLD``: pickled messages for plans and control, buffers (NumPy
-    arrays) for the halo exchange and the reductions."""
+    arrays) for the halo exchange, the reductions and the particles that travel at a rebuild
+    (:meth:`alltoallv`: the migrants, the ghosts)."""
 
     def __init__(self, comm, MPI):
         self.comm = comm
@@ -72,10 +73,20 @@ class MPIComm:
         """Every rank's ``value`` as a list on every rank (pickled: small values)."""
         return self.comm.allgather(value)
 
-    def alltoall(self, values):
-        """Rank r gets ``values[r]`` of every rank, as a list by sender (pickled: the particles
-        that migrate, the ghosts chosen at a rebuild)."""
-        return self.comm.alltoall(values)
+    def alltoallv(self, send: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bytes to every rank (``MPI_Alltoallv``, no pickling): ``send`` (uint8, contiguous) holds
+        ``counts[r]`` bytes for rank r, rank after rank; returns the bytes this rank gets, sender
+        after sender, and how many from each (int64). mpi4py passes counts past 2**31 as MPI-4
+        large counts."""
+        counts = np.ascontiguousarray(counts, dtype=np.int64)
+        got = np.empty_like(counts)
+        self.comm.Alltoall(counts, got)
+        recv = np.empty(int(got.sum()), dtype=np.uint8)
+        displs = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+        got_displs = np.concatenate([[0], np.cumsum(got)[:-1]]).astype(np.int64)
+        self.comm.Alltoallv([np.ascontiguousarray(send), (counts, displs), self.MPI.BYTE],
+                            [recv, (got, got_displs), self.MPI.BYTE])
+        return recv, got
 
     def allreduce(self, values: np.ndarray, op: str = "sum") -> np.ndarray:
         """The element-wise ``op`` ("sum", "min" or "max") over the ranks of a float64 array."""

@@ -58,9 +58,23 @@ def bisect(x: np.ndarray, parts: int, dimension: int = 3) -> tuple[np.ndarray, n
 
 
 def box_distance(x: np.ndarray, box: np.ndarray) -> np.ndarray:
-    """Euclidean distance (m) of each point of ``x`` (N, 3) to the box ``box`` (2, 3); 0 inside."""
-    d = np.maximum(box[0] - x, 0.0) + np.maximum(x - box[1], 0.0)  # (an infinite side gives 0)
-    return np.sqrt((d * d).sum(axis=1))
+    """Euclidean distance (m) of each point of ``x`` (N, 3) to the box ``box`` (2, 3); 0 inside.
+    Only the box's finite sides are measured for the finite points (an infinite side adds 0: a
+    bisection's boxes have few finite sides); a point with a coordinate that is not finite gets
+    the whole formula (NaN or inf, as the formula gives)."""
+    x = np.asarray(x, dtype=np.float64)
+    d2 = np.zeros(x.shape[0])
+    for a in range(3):
+        lo, hi = box[0, a], box[1, a]
+        if np.isfinite(lo) or np.isfinite(hi):
+            d = np.maximum(lo - x[:, a], 0.0) + np.maximum(x[:, a] - hi, 0.0)
+            d2 += d * d
+    out = np.sqrt(d2)
+    odd = ~np.isfinite(x.sum(axis=1))  # (a superset of the points with a coordinate not finite)
+    if odd.any():
+        d = np.maximum(box[0] - x[odd], 0.0) + np.maximum(x[odd] - box[1], 0.0)
+        out[odd] = np.sqrt((d * d).sum(axis=1))
+    return out
 
 
 def _order_keys(values: np.ndarray) -> np.ndarray:
@@ -177,7 +191,18 @@ def locate(x: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """The part (n,) int32 whose box holds each point of ``x`` (n, 3), the boxes of a bisection
     taken half-open (a point on a cut belongs to the upper side), so every point has exactly one."""
     out = np.full(x.shape[0], -1, dtype=np.int32)
+    finite = np.isfinite(x.sum(axis=1))  # (the others, a superset of the points not finite, by the whole test)
     for r in range(boxes.shape[0]):
-        inside = np.all((x >= boxes[r, 0]) & ((x < boxes[r, 1]) | np.isposinf(boxes[r, 1])), axis=1)
+        # a finite point is inside the sides that are infinite: only the finite sides are tested
+        inside = finite.copy()
+        for a in range(3):
+            lo, hi = boxes[r, 0, a], boxes[r, 1, a]
+            if np.isfinite(lo):
+                inside &= x[:, a] >= lo
+            if np.isfinite(hi):
+                inside &= x[:, a] < hi
+        if not finite.all():
+            odd = ~finite
+            inside[odd] = np.all((x[odd] >= boxes[r, 0]) & ((x[odd] < boxes[r, 1]) | np.isposinf(boxes[r, 1])), axis=1)
         out[(out < 0) & inside] = r
     return out

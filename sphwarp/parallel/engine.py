@@ -21,6 +21,10 @@ flaws, so they add no damage limit. The crack front (probabilistic flaws) evalua
 particles only and reads of a ghost neighbour its damage (refreshed) and whether its owner has
 flaws (``Stepper.front_flaw_offsets``), as the one-device front reads that particle.
 
+Through a rebuild the owned particles stay on the device (:class:`_Resident`): the host reads
+their positions, ids and flaw counts; the rows that travel (migrants, ghosts) are gathered on the
+device and sent as bytes, one ``Alltoallv`` an exchange (rows.py ``pack``).
+
 Diagnostics (:meth:`RankEngine.partial_diagnostics`) and the watchdog (:meth:`RankEngine.check`)
 run on each rank's owned particles; rank 0 reduces (parallel/simulation.py). A checkpoint is one
 file per rank (parallel/checkpoint.py) holding all of the engine, so a resume on the same number
@@ -50,9 +54,10 @@ CLOCK_ARRAYS = ("time", "dt", "dt_cfl", "t_stop", "step", "dt_signal", "h_max", 
 
 
 #: the phases of a rebuild (:meth:`RankEngine.rebuild`) whose wall times ``RankEngine.rebuild_phases``
-#: sums (s): the owned particles to the host, their migration by box, the counts and a new cut with its
-#: migration, the ghosts' selection and exchange, the device arrays, model, states, stepper and halo exchange
-REBUILD_PHASES = ("rows", "migrate", "cut", "ghosts", "build")
+#: sums (s): what the host reads of the owned particles, their migration by box, the counts and a new
+#: cut with its migration, the ghosts' selection and exchange, the new device arrays (model, states),
+#: the stepper (with its neighbour grid and list), the halo exchange
+REBUILD_PHASES = ("rows", "migrate", "cut", "ghosts", "arrays", "stepper", "exchange")
 
 #: a rebuild cuts the particles again where the owned counts differ from their mean by more than this
 IMBALANCE = 0.10
@@ -212,12 +217,13 @@ class RankEngine:
         self.plan: RankPlan | None = None
         self.decompositions = 0  # rebuilds
         self.cuts = 0  # of which cut the particles again
+        self.migrated = 0  # particles this rank received from others at rebuilds (migration, cuts)
+        self.rebuild_phases = dict.fromkeys(REBUILD_PHASES, 0.0)  # rebuild_seconds by phase, summed (s)
         self.exchange_seconds = 0.0  # the ghosts' refresh (halo exchange), summed over steps (s)
         self.rebuild_seconds = 0.0  # the rebuilds (migration, cuts, ghosts, steppers), summed (s)
         self.overlap = self.const.device.is_cuda if OVERLAP is None else bool(OVERLAP)
         self.overlapped_steps = 0  # steps taken with the exchange overlapped (overlap.py)
         self.early_gradient_steps = 0  # of them, with the interior rows' velocity gradient before its end
-        self.rebuild_phases = dict.fromkeys(REBUILD_PHASES, 0.0)  # rebuild_seconds by phase, summed (s)
         from sphwarp.stepping.cpu_mode import SubnormalFlush
 
         self._subnormals = SubnormalFlush(self.const.device)
@@ -271,28 +277,38 @@ class RankEngine:
         self.facts.baseline.update(baseline_of(sim, c, float(self.clock.dt_signal.numpy()[0]), -far[:3], far[3:6],
                                                float(far[6]), neighbours))
 
-    def owned_rows(self) -> dict:
-        """This rank's owned particles on the host (rows.py)."""
-        n, m = self.n_owned, self.model
-        out = {"gid": m.order.numpy()[:n].astype(np.int64)}
-        out.update({name: getattr(m, name).numpy()[:n] for name in particle_rows.MODEL_ROWS})
-        out.update({name: arr.numpy()[:n] for name, arr in self.states[0].arrays().items()})
-        offsets = m.flaw_offsets.numpy().astype(np.int64)
-        out["flaw_count"] = np.diff(offsets)[:n]
-        out["flaws"] = m.flaw_thresholds.numpy()[:offsets[n]]
-        out["has_flaws"] = (out["flaw_count"] > 0).astype(np.int8)
-        return out
+    def _exchange(self, payload: list, template) -> list[dict | None]:
+        """(collective) ``payload[r]`` (rows or None) to rank r; what every rank sent this one, by
+        sender (None where nothing came), as views of one receive buffer: one ``Alltoallv`` of
+        the sets packed as bytes (rows.py ``pack``). ``template``: a part of the same run (its columns)."""
+        buffer, counts = particle_rows.pack(payload)
+        got, got_counts = self.comm.alltoallv(buffer, counts)
+        return particle_rows.unpack(got, got_counts, template.take(np.empty(0, dtype=np.int64), flaws=True)
+                                    if isinstance(template, _Slots) else template)
 
-    def _migrate(self, rows: dict, dest: np.ndarray) -> dict:
-        """(collective) Each particle of ``rows`` to rank ``dest``; the particles this rank gets,
-        in the order of their senders' ranks (then of their rows there)."""
-        size = self.comm.size
-        received = self.comm.alltoall([particle_rows.take(rows, dest == r) for r in range(size)])
-        return particle_rows.concat(received)
+    def _migrate(self, parts: list, dest: np.ndarray) -> list:
+        """(collective) Each particle of ``parts`` (this rank's owned particles, part after part:
+        :func:`_take` says what a part is) to rank ``dest``; the parts this rank then owns, in the
+        order of their senders' ranks (then of their rows there), its own in its rank's place.
+        Only the particles that change rank travel; where none comes or goes here, ``parts``."""
+        me, size = self.comm.rank, self.comm.size
+        leaving = dest != me
+        payload = [None if r == me else _take(parts, np.flatnonzero(dest == r)) for r in range(size)] \
+            if leaving.any() else [None] * size
+        received = self._exchange(payload, parts[0])
+        if not leaving.any() and all(got is None for got in received):
+            return parts
+        staying = _select(parts, np.flatnonzero(~leaving)) if leaving.any() else parts
+        self.migrated += sum(particle_rows.size(got) for got in received if got is not None)
+        owned = [*(got for got in received[:me] if got is not None), *staying,
+                 *(got for got in received[me + 1:] if got is not None)]
+        return owned or _select(parts[:1], np.empty(0, dtype=np.int64), keep_empty=True)
 
     def rebuild(self, rows: dict | None = None, cut: bool = False) -> None:
         """(collective) Migration by box, a new cut where the counts are out of balance (or
-        ``cut``), the ghosts, fresh steppers. ``rows``: this rank's particles (default: its owned)."""
+        ``cut``), the ghosts, fresh steppers. ``rows``: this rank's particles (default: its owned,
+        left on the device: only their positions, ids and flaw counts come to the host, and the
+        rows that travel; :class:`_Resident`)."""
         import time
 
         t0 = time.perf_counter()
@@ -300,96 +316,126 @@ class RankEngine:
 
         def lap(phase: str) -> None:
             nonlocal mark
+            wp.synchronize_device(self.const.device)  # (the device's work of the phase in its time)
             now = time.perf_counter()
             phases[phase] += now - mark
             mark = now
 
         comm = self.comm
-        rows = self.owned_rows() if rows is None else rows
+        parts = [_Slots(_Resident(self), np.arange(self.n_owned)) if rows is None else rows]
         lap("rows")
         if self.boxes is not None and not cut:
-            dest = locate(rows["position"].astype(np.float64), self.boxes)
+            dest = locate(_column(parts, "position").astype(np.float64), self.boxes)
             dest[dest < 0] = comm.rank  # (a position that is not finite: the watchdog names it)
-            rows = self._migrate(rows, dest)
+            parts = self._migrate(parts, dest)
         lap("migrate")
-        counts = np.array(comm.allgather(particle_rows.size(rows)), dtype=np.float64)
+        n_owned = sum(_size(p) for p in parts)
+        counts = np.array(comm.allgather(n_owned), dtype=np.float64)
         if cut or counts.max() > (1.0 + IMBALANCE) * counts.mean():
-            x = rows["position"].astype(np.float64)
-            labels, self.boxes = parallel_bisect(comm, x, rows["gid"], comm.size, self.const.dimension)
-            rows = self._migrate(rows, labels)
+            x = _column(parts, "position").astype(np.float64)
+            labels, self.boxes = parallel_bisect(comm, x, _column(parts, "gid"), comm.size, self.const.dimension)
+            parts = self._migrate(parts, labels)
+            n_owned = sum(_size(p) for p in parts)
             self.cuts += 1
         lap("cut")
         self._size_halo(float(self.clock.h_max.numpy()[0]))
-        x = rows["position"].astype(np.float64)
+        x = _column(parts, "position").astype(np.float64)
         send, payload = {}, []
         for r in range(comm.size):
-            if r == comm.rank:
-                payload.append(None)
-                continue
-            near = np.flatnonzero(box_distance(x, self.boxes[r]) <= self.layers * self.width)
+            near = np.empty(0, dtype=np.int64) if r == comm.rank else \
+                np.flatnonzero(box_distance(x, self.boxes[r]) <= self.layers * self.width)
             if near.size:
                 send[r] = near
-            payload.append(particle_rows.take(rows, near, flaws=False))
-        received = comm.alltoall(payload)
-        n_owned = particle_rows.size(rows)
-        recv, ghost_sets, at = {}, [], n_owned
+            payload.append(_take(parts, near, flaws=False))
+        received = self._exchange(payload, parts[0])
+        recv, ghosts, at = {}, [], n_owned
         for r, got in enumerate(received):
-            if r == comm.rank or got is None or not particle_rows.size(got):
+            if r == comm.rank or got is None:
                 continue
             k = particle_rows.size(got)
             recv[r] = np.arange(at, at + k)
-            ghost_sets.append(got)
+            ghosts.append(got)
             at += k
-        local = particle_rows.concat([rows, *ghost_sets])
-        plan = RankPlan(owned=rows["gid"], ghosts=local["gid"][n_owned:], recv=recv, send=send)
-        x0 = rows["position"]
+        owned = _column(parts, "gid")
+        plan = RankPlan(owned=owned, ghosts=np.concatenate([g["gid"] for g in ghosts]) if ghosts else owned[:0],
+                        recv=recv, send=send)
         lap("ghosts")
-        self._build(local, n_owned, plan, x0, self.h_max)
+        self._build([*parts, *ghosts], n_owned, plan, None, self.h_max, lap)
         self.stepper.refresh_neighbor_list()
-        wp.synchronize_device(self.const.device)  # (the uploads done: the phase's true cost)
-        lap("build")
         self.decompositions += 1
         self.rebuild_seconds += time.perf_counter() - t0
 
-    def _build(self, local: dict, n_owned: int, plan: RankPlan, x0: np.ndarray, h_cut: float) -> None:
-        """This rank's device arrays, model, states, stepper and exchange from ``local`` (owned
-        rows, then ghosts; rows.py)."""
+    def _build(self, parts: dict | list, n_owned: int, plan: RankPlan, x0: np.ndarray | None, h_cut: float,
+               lap=lambda phase: None) -> None:
+        """This rank's device arrays, model, states, stepper and exchange from ``parts``: the
+        local particles (the owned ones, then the ghosts) part after part (host rows, rows.py, or
+        slots of the current arrays, :class:`_Slots`), copied into the new device arrays part by
+        part (slots by a gather on the device). ``x0``: the owned particles' positions at the last
+        decomposition (m; None: their positions now). ``lap(phase)`` closes each of the phases
+        ``arrays``, ``stepper`` and ``exchange`` (:data:`REBUILD_PHASES`)."""
         c = self.const
         dev, T = c.device, c.types
-        self.plan, self.n_owned, self.n = plan, n_owned, particle_rows.size(local)
+        parts = [parts] if isinstance(parts, dict) else [p for p in parts if _size(p)] or parts[:1]
+        n = sum(_size(p) for p in parts)
+        self.plan, self.n_owned, self.n = plan, n_owned, n
+
+        def upload(arr: wp.array, name: str) -> wp.array:
+            """``arr`` (n rows) filled with the parts' column ``name``, part after part."""
+            at = 0
+            for p in parts:
+                k = _size(p)
+                if k and isinstance(p, _Slots):
+                    wp.launch(p.resident.gather(arr.dtype), dim=k, inputs=[p.resident.source(name), p.device_index()],
+                              outputs=[arr[at:at + k]], device=dev)
+                elif k:
+                    values = p[name].astype(np.int32) if name == "gid" else np.ascontiguousarray(p[name])
+                    wp.copy(arr, wp.array(values, dtype=arr.dtype, device="cpu", copy=False), dest_offset=at, count=k)
+                at += k
+            return arr
+
         dtypes = {"mass": T.Real, "material_id": wp.int32, "body_id": wp.int32, "spacing": T.Real,
                   "art_offset": T.Real, "constraint_mask": T.vec3, "constraint_velocity": T.vec3}
-        arrays = {name: wp.array(local[name], dtype=dtypes[name], device=dev) for name in particle_rows.MODEL_ROWS}
-        offsets = np.concatenate([[0], np.cumsum(local["flaw_count"])]).astype(np.int32)
-        thresholds = np.append(local["flaws"], np.inf).astype(T.np_dtype)
+        arrays = {name: upload(wp.empty(n, dtype=dtypes[name], device=dev), name) for name in particle_rows.MODEL_ROWS}
+        flaw_count = _column(parts, "flaw_count")
+        offsets = np.concatenate([[0], np.cumsum(flaw_count)]).astype(np.int32)
+        thresholds = wp.empty(int(offsets[-1]) + 1, dtype=T.Real, device=dev)
+        for p, lo in zip(parts, offsets[np.cumsum([0] + [_size(p) for p in parts[:-1]])]):
+            if isinstance(p, _Slots):
+                p.flaws_into(thresholds[int(lo):])
+            elif p["flaws"].size:
+                flaws = wp.array(np.ascontiguousarray(p["flaws"], dtype=T.np_dtype), dtype=T.Real, device="cpu")
+                wp.copy(thresholds, flaws, dest_offset=int(lo), count=flaws.shape[0])
+        thresholds[int(offsets[-1]):].fill_(np.inf)
         self.model = Model(**arrays, materials=c.materials, eos_tables=c.eos_tables, planes=c.planes,
-                           flaw_offsets=wp.array(offsets, dtype=wp.int32, device=dev),
-                           flaw_thresholds=wp.array(thresholds, dtype=T.Real, device=dev),
-                           order=wp.array(local["gid"].astype(np.int32), dtype=wp.int32, device=dev),
+                           flaw_offsets=wp.array(offsets, dtype=wp.int32, device=dev), flaw_thresholds=thresholds,
+                           order=upload(wp.empty(n, dtype=wp.int32, device=dev), "gid"),
                            material_names=c.material_names, body_names=c.body_names, dimension=c.dimension,
                            precision=c.precision, gravity=c.gravity)
         tensor = self.config.tensor_damage
         self.states = (State(self.n, c.precision, dev, tensor), State(self.n, c.precision, dev, tensor))
-        for st in self.states:
-            for name, arr in st.arrays().items():
-                arr.assign(local[name])
+        for name, arr in self.states[0].arrays().items():
+            upload(arr, name)
+        self.states[1].copy_from(self.states[0])
+        lap("arrays")
         stepper = RankStepper(self.model, self.config, h_max=self.h0, launch=c.launch)
         stepper.comm = self.comm
         stepper.signal_rows = self.n_owned
-        self.has_flaws = local["has_flaws"].astype(np.int8)
+        self.has_flaws = _column(parts, "has_flaws").astype(np.int8)
         if self.config.crack_front:  # the front's flawed neighbours: owned and ghosts (its owner's flaws)
             front_offsets = np.concatenate([[0], np.cumsum(self.has_flaws)]).astype(np.int32)
             stepper.front_flaw_offsets = wp.array(front_offsets, dtype=wp.int32, device=dev)
         stepper.margin = self.margin
         position = self.states[0].position
-        stepper.x0 = wp.array(x0, dtype=position.dtype, device=dev)
+        stepper.x0 = wp.clone(position[:n_owned]) if x0 is None else wp.array(x0, dtype=position.dtype, device=dev)
         stepper.moved = wp.zeros(1, dtype=self.states[0].density.dtype, device=dev)
         stepper.h_owned = wp.zeros(1, dtype=self.states[0].density.dtype, device=dev)
         stepper.h_cut = h_cut
         self.stepper = stepper
+        lap("stepper")
         self.exchanged = exchanged_fields(self.config)
         self.halo = HaloExchange(self.comm, plan, [getattr(self.states[0], f) for f in self.exchanged],
                                  stepper._gather_for)
+        lap("exchange")
         self.__dict__.pop("_watchdog", None)
         self.__dict__.pop("_group_sums", None)
 
@@ -518,6 +564,115 @@ class RankEngine:
         if "particle_id" in out:
             out["particle_id"] = gids.astype(np.int32)
         return self.comm.gather((gids, out))
+
+
+class _Resident:
+    """A rank's owned particles where they are, in its device arrays (a rebuild's source): on the
+    host only what a rebuild reads of every particle (:attr:`host`: global ids, positions, flaw
+    counts, which have flaws); the rest gathered on the device, for the rows that travel
+    (:meth:`take`) and into the new arrays (:class:`_Slots`)."""
+
+    def __init__(self, engine: RankEngine):
+        m, s, n = engine.model, engine.states[0], engine.n_owned
+        self.device, self.np_real = engine.const.device, engine.const.types.np_dtype
+        self.arrays = {"gid": m.order, **{name: getattr(m, name) for name in particle_rows.MODEL_ROWS}, **s.arrays()}
+        self.offsets, self.thresholds = m.flaw_offsets, m.flaw_thresholds
+        self.gather, self.k_reorder = engine.stepper._gather_for, engine.stepper.k_reorder
+        count = np.diff(m.flaw_offsets[:n + 1].numpy().astype(np.int64))
+        self.host = {"gid": m.order[:n].numpy().astype(np.int64), "position": s.position[:n].numpy(),
+                     "flaw_count": count, "has_flaws": (count > 0).astype(np.int8)}
+
+    def source(self, name: str) -> wp.array:
+        """The device array of column ``name`` (rows.py; ``gid``: the model's ``order``)."""
+        return self.arrays[name]
+
+    def take(self, idx: np.ndarray, flaws: bool = True) -> dict:
+        """Rows (rows.py) of the owned slots ``idx``, on the host; without ``flaws``, none (ghosts)."""
+        k = idx.size
+        out = {name: col[idx] for name, col in self.host.items()}
+        index = wp.array(idx.astype(np.int32), dtype=wp.int32, device=self.device)
+        for name, arr in self.arrays.items():
+            if name not in out:
+                tmp = wp.empty(k, dtype=arr.dtype, device=self.device)
+                if k:
+                    wp.launch(self.gather(arr.dtype), dim=k, inputs=[arr, index], outputs=[tmp], device=self.device)
+                out[name] = tmp.numpy()
+        if flaws:
+            flaws_out = wp.empty(int(out["flaw_count"].sum()), dtype=self.thresholds.dtype, device=self.device)
+            self._flaws(index, out["flaw_count"], flaws_out)
+            out["flaws"] = flaws_out.numpy()
+        else:
+            out["flaw_count"] = np.zeros(k, dtype=np.int64)
+            out["flaws"] = np.empty(0, dtype=self.np_real)
+        return out
+
+    def _flaws(self, index: wp.array, count: np.ndarray, out: wp.array) -> None:
+        """The flaws of the slots ``index`` (``count`` each), one particle's after another, into ``out``."""
+        if int(count.sum()):
+            starts = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int32)
+            wp.launch(self.k_reorder.gather_flaws, dim=index.shape[0],
+                      inputs=[self.offsets, self.thresholds, index, wp.array(starts, dtype=wp.int32, device=self.device)],
+                      outputs=[out], device=self.device)
+
+
+class _Slots:
+    """Owned slots ``idx`` of a :class:`_Resident`: a part of a rebuild's particles that stays
+    on the device (its rows gathered there into the new arrays)."""
+
+    def __init__(self, resident: _Resident, idx: np.ndarray):
+        self.resident, self.idx = resident, np.asarray(idx, dtype=np.int64)
+        self._index = None
+
+    def device_index(self) -> wp.array:
+        if self._index is None:
+            self._index = wp.array(self.idx.astype(np.int32), dtype=wp.int32, device=self.resident.device)
+        return self._index
+
+    def column(self, name: str) -> np.ndarray:
+        return self.resident.host[name][self.idx]
+
+    def take(self, sel: np.ndarray, flaws: bool = True) -> dict:
+        return self.resident.take(self.idx[sel], flaws)
+
+    def flaws_into(self, out: wp.array) -> None:
+        """The slots' flaws, one particle's after another, from the start of ``out``."""
+        self.resident._flaws(self.device_index(), self.column("flaw_count"), out)
+
+
+def _size(part) -> int:
+    """The particles of a part of a rebuild's particles: host rows (rows.py) or :class:`_Slots`."""
+    return part.idx.size if isinstance(part, _Slots) else particle_rows.size(part)
+
+
+def _column(parts: list, name: str) -> np.ndarray:
+    """A host column (``gid``, ``position``, ``flaw_count`` or ``has_flaws``) of the parts, one after the other."""
+    return np.concatenate([p.column(name) if isinstance(p, _Slots) else p[name] for p in parts])
+
+
+def _split(parts: list, idx: np.ndarray, keep_empty: bool = False):
+    """(part, its rows of ``idx``) for every part that holds some of the ascending rows ``idx``
+    of the parts one after the other (``keep_empty``: for every part)."""
+    lo = 0
+    for p in parts:
+        k = _size(p)
+        sel = idx[(idx >= lo) & (idx < lo + k)] - lo
+        lo += k
+        if sel.size or keep_empty:
+            yield p, sel
+
+
+def _take(parts: list, idx: np.ndarray, flaws: bool = True) -> dict | None:
+    """Host rows (rows.py) of the ascending rows ``idx`` of the parts (None if none); without ``flaws``, no flaws."""
+    pieces = [p.take(sel, flaws) if isinstance(p, _Slots) else particle_rows.take(p, sel, flaws)
+              for p, sel in _split(parts, idx)]
+    return None if not pieces else pieces[0] if len(pieces) == 1 else particle_rows.concat(pieces)
+
+
+def _select(parts: list, idx: np.ndarray, keep_empty: bool = False) -> list:
+    """The parts holding the ascending rows ``idx`` of the parts (slots stay slots); with
+    ``keep_empty``, every part, empty ones included."""
+    return [_Slots(p.resident, p.idx[sel]) if isinstance(p, _Slots) else particle_rows.take(p, sel)
+            for p, sel in _split(parts, idx, keep_empty)]
 
 
 class _RankOutputs:
