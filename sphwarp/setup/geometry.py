@@ -27,8 +27,9 @@ Shapes are pydantic models from :mod:`sphwarp.setup.scenario` or plain dicts wit
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -98,16 +99,20 @@ def particle_volume(dx: float, dimension: int, lattice: str = "cubic") -> float:
 
 
 def _lattice(origin: np.ndarray, counts: list[int], dx: float, dimension: int,
-             lattice: str) -> np.ndarray:
-    """Lattice with ``counts[k]`` rows along axis k starting at ``origin`` (the box corner).
+             lattice: str, rows: tuple[int, int] | None = None) -> np.ndarray:
+    """Lattice with ``counts[k]`` rows along axis k starting at ``origin`` (the box corner); with
+    ``rows`` = (a, b) only the points of rows a .. b - 1 along axis 0 (the slowest in the order).
 
     Cubic: x_k = origin_k + (i + 0.5) dx. Hexagonal: row j of layer k has x offset
     (0.25 + 0.5 ((j + k) % 2)) dx, y = (j + 0.5 -+ 1/6) dy for layers A/B (3D) or (j + 0.5) dy (2D).
-    The box [origin, origin + counts * spacing] contains every point.
+    The box [origin, origin + counts * spacing] contains every point. Each point is computed from
+    its own indices alone, so the rows of a part are the whole lattice's to the bit.
     """
     s = _spacing(dx, dimension, lattice)
     counts = [max(int(n), 0) for n in counts[:dimension]]
-    idx = np.meshgrid(*[np.arange(n, dtype=np.float64) for n in counts], indexing="ij")
+    first, end = (0, counts[0]) if rows is None else rows
+    axes = [np.arange(first, end, dtype=np.float64)] + [np.arange(n, dtype=np.float64) for n in counts[1:]]
+    idx = np.meshgrid(*axes, indexing="ij")
     idx = np.stack([g.ravel() for g in idx], axis=1)
     frac = idx + 0.5
     if lattice == "hexagonal" and dimension >= 2:
@@ -120,6 +125,45 @@ def _lattice(origin: np.ndarray, counts: list[int], dx: float, dimension: int,
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class Slabs:
+    """A shape's particles cut into slabs across the slowest axis of its lattice (a row of lattice
+    points along axis 0; on the ``"rings"`` lattice one ring of one layer), so that a part of the
+    particle order is made without the rest (a decomposed run's rank: sphwarp/setup/build.py
+    ``block_particles``).
+
+    Attributes:
+        generated: (slabs,) int64, the lattice points slab k makes before the shape keeps its own
+            (bounds the memory of a :attr:`make`; the particle count where nothing is cut away).
+        make: ``make(a, b)`` -> (positions (n, 3) m, volumes (n,) m^d) of the particles of slabs
+            a .. b - 1, in the particle order; ``make(0, count)`` is :func:`fill_shape_volumes`, and
+            the parts of any cut, put together, are it to the bit.
+    """
+
+    generated: np.ndarray
+    make: Callable[[int, int], tuple[np.ndarray, np.ndarray]]
+
+    @property
+    def count(self) -> int:
+        return int(self.generated.size)
+
+
+def _row_slabs(origin: np.ndarray, counts: list[int], dx: float, dimension: int, lattice: str,
+               keep: Callable[[np.ndarray], np.ndarray] | None = None) -> Slabs:
+    """The rows along axis 0 of :func:`_lattice` (``origin``, ``counts``) as slabs, ``keep``
+    (points -> the points of the shape, in their order) applied to each."""
+    counts = [max(int(n), 0) for n in counts[:dimension]]
+    volume = particle_volume(dx, dimension, lattice)
+
+    def make(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        pts = _lattice(origin, counts, dx, dimension, lattice, rows=(a, b))
+        if keep is not None:
+            pts = keep(pts)
+        return pts, np.full(len(pts), volume)
+
+    return Slabs(np.full(counts[0], math.prod(counts[1:]), dtype=np.int64), make)
+
+
 def lattice_points(lo, hi, dx: float, dimension: int, lattice: str = "cubic") -> np.ndarray:
     """Points (m) filling the box [lo, hi] (length-3 sequences, m) with a lattice of spacing dx (m).
 
@@ -127,17 +171,25 @@ def lattice_points(lo, hi, dx: float, dimension: int, lattice: str = "cubic") ->
     length 0.5 at dx = 0.01 gets exactly 50 points per axis. Only the first ``dimension``
     components of lo and hi are used.
     """
+    slabs = _box_slabs(lo, hi, dx, dimension, lattice)
+    return slabs.make(0, slabs.count)[0]
+
+
+def _box_slabs(lo, hi, dx: float, dimension: int, lattice: str,
+               keep: Callable[[np.ndarray], np.ndarray] | None = None) -> Slabs:
+    """:func:`lattice_points` of the box [lo, hi] (m) as slabs, ``keep`` applied to each."""
     _check(dimension, lattice)
     if lattice == "rings":
         raise ValueError(f"lattice 'rings' fills only the shapes {', '.join(RING_SHAPES)}, not a box")
     lo, hi = _vec3(lo), _vec3(hi)
     counts = [int(round(n)) for n in (hi - lo)[:dimension] / _spacing(dx, dimension, lattice)]
-    return _lattice(lo, counts, dx, dimension, lattice)
+    return _row_slabs(lo, counts, dx, dimension, lattice, keep)
 
 
 def _centred_lattice(center: np.ndarray, half: np.ndarray, dx: float, dimension: int,
-                     lattice: str) -> np.ndarray:
-    """Lattice covering center +- half (m), point-symmetric about ``center``.
+                     lattice: str) -> tuple[np.ndarray, list[int]]:
+    """The origin (m) and row counts of a lattice covering center +- half (m), point-symmetric
+    about ``center`` (:func:`_lattice`'s arguments).
 
     Cubic: even row counts, so the centre sits on a cell corner (points at c + (i + 0.5) dx).
     Hexagonal: even row count in y (2D) or odd in y and even in z (3D) keeps point symmetry.
@@ -148,7 +200,7 @@ def _centred_lattice(center: np.ndarray, half: np.ndarray, dx: float, dimension:
         counts[1] += 1
     origin = center.copy()
     origin[:dimension] -= 0.5 * np.array(counts) * s
-    return _lattice(origin, counts, dx, dimension, lattice)
+    return origin, counts
 
 
 def fill_shape(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
@@ -165,6 +217,20 @@ def fill_shape(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
     a mesh keeps bounding-box lattice points inside the surface (winding number, Warp on
     ``device``, "cpu" by default).
     """
+    return fill_shape_volumes(shape, dx, dimension, lattice, device)[0]
+
+
+def fill_shape_volumes(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
+                       device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(positions (N, 3) in m, volumes (N,) in m^d): :func:`fill_shape` and each particle's volume,
+    :func:`particle_volume` on the cubic and hexagonal lattices, a share of its ring on ``"rings"``."""
+    slabs = shape_slabs(shape, dx, dimension, lattice, device)
+    return slabs.make(0, slabs.count)
+
+
+def shape_slabs(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
+                device: str | None = None) -> Slabs:
+    """:func:`fill_shape_volumes` of ``shape`` as :class:`Slabs` (a mesh's file is read here)."""
     _check(dimension, lattice)
     kind = _get_type(shape)
     if kind not in SHAPE_DIMENSIONS:
@@ -173,13 +239,13 @@ def fill_shape(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
         raise ValueError(f"shape '{kind}' is {SHAPE_DIMENSIONS[kind]}D, the scenario is {dimension}D")
 
     if lattice == "rings":
-        return _rings(shape, kind, dx, dimension)[0]
+        return _rings(shape, kind, dx, dimension)
     if kind in ("segment", "rectangle", "box"):
         lo_key, hi_key = ("start", "end") if kind == "segment" else ("min", "max")
-        return lattice_points(_get(shape, lo_key), _get(shape, hi_key), dx, dimension, lattice)
+        return _box_slabs(_get(shape, lo_key), _get(shape, hi_key), dx, dimension, lattice)
     if kind == "mesh":
-        return _fill_mesh(_get(shape, "file"), _get(shape, "scale", 1.0), _get(shape, "offset", 0.0),
-                          dx, lattice, device)
+        return _mesh_slabs(_get(shape, "file"), _get(shape, "scale", 1.0), _get(shape, "offset", 0.0),
+                           dx, lattice, device)
 
     c = _vec3(_get(shape, "center"))
     if kind == "cylinder":
@@ -195,36 +261,31 @@ def fill_shape(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
         if lattice == "hexagonal":
             counts[1] += 1
         local_c = c[perm]
-        origin = local_c - 0.5 * np.array(counts) * s
-        local = _lattice(origin, counts, dx, 3, lattice)
-        local = local[np.hypot(local[:, 0] - local_c[0], local[:, 1] - local_c[1]) < radius]
-        pts = np.empty_like(local)
-        pts[:, perm] = local
-        return pts
+
+        def inside_cylinder(local: np.ndarray) -> np.ndarray:
+            local = local[np.hypot(local[:, 0] - local_c[0], local[:, 1] - local_c[1]) < radius]
+            pts = np.empty_like(local)
+            pts[:, perm] = local
+            return pts
+
+        return _row_slabs(local_c - 0.5 * np.array(counts) * s, counts, dx, 3, lattice, inside_cylinder)
 
     if kind == "ring":
         inner, outer = float(_get(shape, "inner_radius")), float(_get(shape, "outer_radius"))
     else:
         inner, outer = 0.0, float(_get(shape, "radius"))
-    pts = _centred_lattice(c, np.full(3, outer), dx, dimension, lattice)
-    r = np.linalg.norm(pts - c, axis=1)
-    return pts[(r >= inner) & (r < outer)]
+
+    def inside_ring(pts: np.ndarray) -> np.ndarray:
+        r = np.linalg.norm(pts - c, axis=1)
+        return pts[(r >= inner) & (r < outer)]
+
+    return _row_slabs(*_centred_lattice(c, np.full(3, outer), dx, dimension, lattice), dx, dimension, lattice,
+                      inside_ring)
 
 
-def fill_shape_volumes(shape: Any, dx: float, dimension: int, lattice: str = "cubic",
-                       device: str | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(positions (N, 3) in m, volumes (N,) in m^d): :func:`fill_shape` and each particle's volume,
-    :func:`particle_volume` on the cubic and hexagonal lattices, a share of its ring on ``"rings"``."""
-    if lattice == "rings":
-        _check(dimension, lattice)
-        return _rings(shape, _get_type(shape), dx, dimension)
-    x = fill_shape(shape, dx, dimension, lattice, device)
-    return x, np.full(len(x), particle_volume(dx, dimension, lattice))
-
-
-def _rings(shape: Any, kind: str, dx: float, dimension: int) -> tuple[np.ndarray, np.ndarray]:
-    """The ``"rings"`` lattice of a circle, ring or cylinder (module docstring): positions (m) and
-    volumes (m^d)."""
+def _rings(shape: Any, kind: str, dx: float, dimension: int) -> Slabs:
+    """The ``"rings"`` lattice of a circle, ring or cylinder (module docstring) as slabs of one ring
+    of one layer each, layer by layer: positions (m) and volumes (m^d)."""
     if kind not in RING_SHAPES:
         raise ValueError(f"lattice 'rings' fills only the shapes {', '.join(RING_SHAPES)}, not a {kind}")
     c = _vec3(_get(shape, "center"))
@@ -246,22 +307,27 @@ def _rings(shape: Any, kind: str, dx: float, dimension: int) -> tuple[np.ndarray
         k, n_layers, thickness = 2, 1, 1.0
     perm = [(k + 1) % 3, (k + 2) % 3, k]  # local axis j -> global axis perm[j]
     local_c = c[perm]
-    pts, vols = [], []
-    for layer in range(n_layers):
-        z = local_c[2] - 0.5 * length + (layer + 0.5) * thickness if kind == "cylinder" else local_c[2]
-        for ring in range(n_rings):
-            r = inner + (ring + 0.5) * width
-            n = max(int(round(2.0 * math.pi * r / dx)), 1)
+    radii = [inner + (ring + 0.5) * width for ring in range(n_rings)]
+    points = [max(int(round(2.0 * math.pi * r / dx)), 1) for r in radii]
+
+    def make(a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+        pts, vols = [np.zeros((0, 3))], [np.zeros(0)]
+        for slab in range(a, b):
+            layer, ring = divmod(slab, n_rings)
+            z = local_c[2] - 0.5 * length + (layer + 0.5) * thickness if kind == "cylinder" else local_c[2]
+            r, n = radii[ring], points[ring]
             angle = 2.0 * math.pi * (np.arange(n) + 0.5 * (layer % 2) + RING_TURN * ring) / n
             pts.append(np.stack([local_c[0] + r * np.cos(angle), local_c[1] + r * np.sin(angle),
                                  np.full(n, z)], axis=1))
             vols.append(np.full(n, 2.0 * math.pi * r * width * thickness / n))
-    local = np.concatenate(pts)
-    out = np.empty_like(local)
-    out[:, perm] = local
-    if dimension == 2:
-        out[:, 2] = 0.0
-    return out, np.concatenate(vols)
+        local = np.concatenate(pts)
+        out = np.empty_like(local)
+        out[:, perm] = local
+        if dimension == 2:
+            out[:, 2] = 0.0
+        return out, np.concatenate(vols)
+
+    return Slabs(np.tile(np.array(points, dtype=np.int64), n_layers), make)
 
 
 class MeshError(ValueError):
@@ -332,12 +398,14 @@ def points_inside_mesh(points: np.ndarray, verts: np.ndarray, tris: np.ndarray,
     return inside.numpy().astype(bool)
 
 
-def _fill_mesh(file, scale, offset, dx: float, lattice: str, device: str | None) -> np.ndarray:
+def _mesh_slabs(file, scale, offset, dx: float, lattice: str, device: str | None) -> Slabs:
+    """The bounding-box lattice points inside a mesh surface, as slabs (the file read once)."""
     verts, tris = read_mesh(file, scale, offset)
-    pts = lattice_points(verts.min(axis=0), verts.max(axis=0), dx, 3, lattice)
-    if len(pts) == 0:
-        return pts
-    return pts[points_inside_mesh(pts, verts, tris, device)]
+
+    def inside_mesh(pts: np.ndarray) -> np.ndarray:
+        return pts if len(pts) == 0 else pts[points_inside_mesh(pts, verts, tris, device)]
+
+    return _box_slabs(verts.min(axis=0), verts.max(axis=0), dx, 3, lattice, inside_mesh)
 
 
 def initial_velocity(spec: Any, positions: np.ndarray) -> np.ndarray:
