@@ -1,15 +1,18 @@
 """The start of a decomposed run without the whole run on one rank.
 
-Every rank makes the scenario's particles on the host (sphwarp/setup/build.py ``particles``,
-``boundaries``, ``seed_flaws``: the lattice, the velocity constraints, the flaws of its block),
-which holds fewer bytes than the run's arrays (docs/architecture.md, "Domain decomposition",
-gives the sizes), keeps its block of the particle order as particle rows (rows.py) and lets the
-rest go; the collective cut by count, the
-migration and the ghosts follow (engine.py ``start``), then the initial evaluation of the rates
-and the first time step, over the ranks (engine.py ``initialize``). The flaws are the one-rank
-run's: they are drawn for the whole run, in the one-rank order, from the scenario's seed on every
-rank (one PCG64 stream over all the particles of a body: Benz & Asphaug's rule deals the flaws to
-particles drawn at random), and each rank keeps its particles' ones.
+Every rank counts the scenario's particles chunk by chunk (sphwarp/setup/build.py ``layout``: the
+lattice of each body made a chunk of slabs at a time and let go, what the whole run is: the counts,
+the box, the largest h), then makes only its block of the particle order (``block_particles``:
+the chunks that hold it, the same values to the bit), the velocity constraints of its block
+(``boundaries``) and its block's flaws (``seed_flaws`` with ``keep``), and keeps them as
+particle rows (rows.py), so that its host peak follows its share of the run, not the run
+(docs/architecture.md, "Domain decomposition", gives the sizes); the collective cut by count,
+the migration and the ghosts follow (engine.py ``start``), then the initial evaluation of the
+rates and the first time step, over the ranks (engine.py ``initialize``). The flaws are the
+one-rank run's: they are drawn for the whole run, in the one-rank order, from the scenario's
+seed on every rank (one PCG64 stream over all the particles of a body: Benz & Asphaug's rule
+deals the flaws to particles drawn at random), in bounded chunks of the same stream
+(sphwarp/setup/flaws.py ``CHUNK``), and each rank keeps its particles' ones.
 
 Rank 0 holds a :class:`WholeRun`: the run as the run loop and the output read it (scenario,
 configuration, materials, launch settings, names, clock), no particle. A resume on as many ranks
@@ -29,11 +32,12 @@ from sphwarp.simulation import Simulation
 
 @dataclasses.dataclass
 class HostSetup:
-    """A scenario's particles as host columns (build.py ``particles``: ``x``, ``v``, ``m``, ``h``,
-    ``rho``, ``e``, ``mat``, ``body``, ``dx``, ``alpha``), their velocity constraints (``mask``,
-    ``prescribed``: (N, 3)), the flaws of the particles ``keep`` = (lo, hi) (build.py
-    ``seed_flaws``: offsets of hi - lo + 1), the bodies' artificial-stress lattice weights
-    (``art``), the materials and the step configuration; ``h_max`` the largest initial h (m)."""
+    """The particles ``keep`` = (lo, hi) of a scenario's particle order as host columns (build.py
+    ``particles``' columns: ``x``, ``v``, ``m``, ``h``, ``rho``, ``e``, ``mat``, ``body``, ``dx``,
+    ``alpha``, of those particles only), their velocity constraints (``mask``, ``prescribed``:
+    (hi - lo, 3)), their flaws (build.py ``seed_flaws``: offsets of hi - lo + 1), the bodies'
+    artificial-stress lattice weights (``art``), the materials and the step configuration of the
+    whole run; ``n`` the whole run's particles, ``h_max`` its largest initial h (m)."""
 
     data: dict
     mask: np.ndarray
@@ -44,30 +48,28 @@ class HostSetup:
     materials: list
     config: object
     h_max: float
-
-    @property
-    def n(self) -> int:
-        return int(self.data["m"].shape[0])
+    n: int
 
 
 def host_setup(scenario, device, share: tuple[int, int] | None = None) -> HostSetup:
-    """The particles of ``scenario`` on the host, as build.py makes them, with the flaws of the
-    :func:`block` of ``share`` = (rank, ranks) only (None: of no particle; (0, 1): all)
+    """The particles of the :func:`block` of ``share`` = (rank, ranks) of ``scenario`` on the host
+    (None: of no particle; (0, 1): all), as build.py makes them, and the whole run's facts
     (``device``: where the lattice weights of the artificial stress are evaluated). Whether the
     run has damage comes from the bodies (a brittle body's particles all get flaws), not from
     the kept flaws."""
     from sphwarp.setup import build
 
-    data, materials, _ = build.particles(scenario)
-    keep = (0, 0) if share is None else block(int(data["m"].shape[0]), *share)
-    mask, prescribed, _ = build.boundaries(scenario, data)
-    flaws = build.seed_flaws(scenario, data, keep)
+    lay = build.layout(scenario)
+    keep = (0, 0) if share is None else block(lay.n, *share)
+    data = build.block_particles(scenario, keep, lay)
+    mask, prescribed, _ = build.boundaries(scenario, data, check=False)
+    flaws = build.seed_flaws(scenario, lay.counts, keep)
     resolved = scenario.materials_resolved()
     damage = any(resolved[b.material].weibull_k > 0.0 for b in scenario.bodies)
-    extent = tuple(float(e) for e in np.ptp(data["x"], axis=0))
+    materials = build.run_materials(scenario)
     return HostSetup(data=data, mask=mask, prescribed=prescribed, keep=keep, flaws=flaws,
                      art=build.art_offsets(scenario, device), materials=materials,
-                     config=build.run_config(scenario, materials, damage, extent), h_max=float(data["h"].max()))
+                     config=build.run_config(scenario, materials, damage, lay.extent), h_max=lay.h_max, n=lay.n)
 
 
 def block(n: int, rank: int, size: int) -> tuple[int, int]:
@@ -84,16 +86,16 @@ def block_rows(setup: HostSetup, precision: str) -> dict:
 
     fdt = real_types(precision).np_dtype
     lo, hi = setup.keep
-    d, sel = setup.data, slice(lo, hi)
-    rows = {"gid": np.arange(lo, hi, dtype=np.int64), "mass": d["m"][sel].astype(fdt),
-            "material_id": d["mat"][sel].astype(np.int32), "body_id": d["body"][sel].astype(np.int32),
-            "spacing": d["dx"][sel].astype(fdt), "art_offset": setup.art.astype(fdt)[d["body"][sel]],
-            "constraint_mask": setup.mask[sel].astype(fdt), "constraint_velocity": setup.prescribed[sel].astype(fdt)}
+    d = setup.data
+    rows = {"gid": np.arange(lo, hi, dtype=np.int64), "mass": d["m"].astype(fdt),
+            "material_id": d["mat"].astype(np.int32), "body_id": d["body"].astype(np.int32),
+            "spacing": d["dx"].astype(fdt), "art_offset": setup.art.astype(fdt)[d["body"]],
+            "constraint_mask": setup.mask.astype(fdt), "constraint_velocity": setup.prescribed.astype(fdt)}
     state = State(hi - lo, precision, "cpu", damage_tensor=setup.config.tensor_damage)
     initial = {"position": "x", "velocity": "v", "density": "rho", "internal_energy": "e", "smoothing_length": "h",
                "distension": "alpha"}
     for name, arr in state.arrays().items():
-        rows[name] = d[initial[name]][sel].astype(fdt) if name in initial else arr.numpy()
+        rows[name] = d[initial[name]].astype(fdt) if name in initial else arr.numpy()
     rows["flaw_count"] = np.diff(setup.flaws.offsets).astype(np.int64)
     rows["flaws"] = setup.flaws.thresholds.astype(fdt)
     rows["has_flaws"] = (rows["flaw_count"] > 0).astype(np.int8)

@@ -67,7 +67,7 @@ def build(scenario: Scenario, device) -> Setup:
     d, prec = scenario.simulation.dimension, scenario.simulation.precision
     data, materials, names = particles(scenario)
     mask, prescribed, planes = boundaries(scenario, data)
-    flaw_set = seed_flaws(scenario, data)
+    flaw_set = seed_flaws(scenario, np.bincount(data["body"], minlength=len(scenario.bodies)))
     T = real_types(prec)
     fdt = T.np_dtype
     model = Model(
@@ -166,37 +166,165 @@ def step_config(scenario: Scenario, strength: bool, damage: bool,
     return StepperConfig(**values)
 
 
+#: Lattice points made at a time by :func:`layout` and :func:`block_particles` (a decomposed run's
+#: start: a rank's part of the particles without the rest): bounds their host memory to a few
+#: hundred bytes a point of this, or a slab of the lattice (shape_slabs) where one holds more.
+CHUNK_POINTS = 1 << 20
+
+_COLUMNS = ("x", "v", "m", "h", "rho", "e", "mat", "body", "dx", "alpha")
+
+
 def particles(scenario: Scenario) -> tuple[dict[str, np.ndarray], list[Material], list[str]]:
     """The bodies' particles as host columns (``x``, ``v``: (N, 3); ``m``, ``h``, ``rho``, ``e``,
     ``dx``, ``alpha`` (the distension): (N,) floats; ``mat``, ``body``: (N,) int32 ids), the
     materials in material-id order and their names."""
-    d = scenario.simulation.dimension
-    resolved = scenario.materials_resolved()
-    names = scenario.material_names()
-    columns = ("x", "v", "m", "h", "rho", "e", "mat", "body", "dx", "alpha")
-    cols: dict[str, list[np.ndarray]] = {k: [] for k in columns}
-    for b, body in enumerate(scenario.bodies):
-        mat = resolved[body.material]
-        try:
-            x, volume = geometry.fill_shape_volumes(body.shape, body.dx, d, body.lattice)
-        except geometry.MeshError as err:
-            raise input_error(scenario, f"bodies.{b}.shape.file", f"mesh {body.shape.file}: {err}") from None
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in _COLUMNS}
+    for b in range(len(scenario.bodies)):
+        x, volume = _fill(scenario, b)
         if len(x) == 0:
-            raise input_error(scenario, f"bodies.{b}.dx", f"body {body.name!r} holds no particle: its shape is "
-                              f"smaller than dx = {body.dx} or, for a mesh, not a closed surface")
-        n = len(x)
-        rho = body.density if body.density is not None else mat.initial_density
-        cols["x"].append(x)
-        cols["v"].append(geometry.initial_velocity(body.velocity, x))
-        cols["m"].append(rho * volume)
-        cols["h"].append(np.full(n, scenario.sph.h_factor * body.dx))
-        cols["rho"].append(np.full(n, rho))
-        cols["e"].append(np.full(n, body.internal_energy))
-        cols["mat"].append(np.full(n, names.index(body.material), dtype=np.int32))
-        cols["body"].append(np.full(n, b, dtype=np.int32))
-        cols["dx"].append(np.full(n, body.dx))
-        cols["alpha"].append(np.full(n, mat.porous_alpha0 if mat.porosity != "none" else 1.0))
-    return {k: np.concatenate(v) for k, v in cols.items()}, [resolved[n] for n in names], names
+            raise _no_particle(scenario, b)
+        for k, v in _body_columns(scenario, b, x, volume).items():
+            cols[k].append(v)
+    return {k: np.concatenate(v) for k, v in cols.items()}, run_materials(scenario), scenario.material_names()
+
+
+def run_materials(scenario: Scenario) -> list[Material]:
+    """The scenario's resolved materials in material-id order."""
+    resolved = scenario.materials_resolved()
+    return [resolved[n] for n in scenario.material_names()]
+
+
+def _slabs(scenario: Scenario, b: int) -> geometry.Slabs:
+    """Body ``b``'s lattice as slabs (sphwarp/setup/geometry.py ``shape_slabs``); a mesh file that
+    is not a mesh is the scenario's error."""
+    body = scenario.bodies[b]
+    try:
+        return geometry.shape_slabs(body.shape, body.dx, scenario.simulation.dimension, body.lattice)
+    except geometry.MeshError as err:
+        raise input_error(scenario, f"bodies.{b}.shape.file", f"mesh {body.shape.file}: {err}") from None
+
+
+def _fill(scenario: Scenario, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Body ``b``'s particles: positions (N, 3) m and volumes (N,) m^d."""
+    slabs = _slabs(scenario, b)
+    return slabs.make(0, slabs.count)
+
+
+def _no_particle(scenario: Scenario, b: int):
+    body = scenario.bodies[b]
+    return input_error(scenario, f"bodies.{b}.dx", f"body {body.name!r} holds no particle: its shape is "
+                       f"smaller than dx = {body.dx} or, for a mesh, not a closed surface")
+
+
+def _body_columns(scenario: Scenario, b: int, x: np.ndarray, volume: np.ndarray) -> dict[str, np.ndarray]:
+    """The :func:`particles` columns of body ``b``'s particles at ``x`` (m) of ``volume`` (m^d).
+    Every value is the particle's own (its position, its body's data), so a part of the body's
+    particles gets the whole body's values to the bit."""
+    body = scenario.bodies[b]
+    mat = scenario.materials_resolved()[body.material]
+    n = len(x)
+    rho = body.density if body.density is not None else mat.initial_density
+    return {"x": x, "v": geometry.initial_velocity(body.velocity, x), "m": rho * volume,
+            "h": np.full(n, scenario.sph.h_factor * body.dx), "rho": np.full(n, rho),
+            "e": np.full(n, body.internal_energy),
+            "mat": np.full(n, scenario.material_names().index(body.material), dtype=np.int32),
+            "body": np.full(n, b, dtype=np.int32), "dx": np.full(n, body.dx),
+            "alpha": np.full(n, mat.porous_alpha0 if mat.porosity != "none" else 1.0)}
+
+
+@dataclasses.dataclass
+class Layout:
+    """The scenario's particles counted without being kept (:func:`layout`).
+
+    Attributes:
+        counts: the particles of each body.
+        slabs: each body's lattice as slabs (sphwarp/setup/geometry.py ``Slabs``).
+        chunks: the particle order in pieces (body, first slab, end slab, first particle, particles),
+            each made of at most about :data:`CHUNK_POINTS` lattice points.
+        low, high: the particles' box (m, per axis).
+        h_max: the largest initial smoothing length (m).
+    """
+
+    counts: list[int]
+    slabs: list[geometry.Slabs]
+    chunks: list[tuple[int, int, int, int, int]]
+    low: np.ndarray
+    high: np.ndarray
+    h_max: float
+
+    @property
+    def n(self) -> int:
+        return int(sum(self.counts))
+
+    @property
+    def extent(self) -> tuple[float, float, float]:
+        """The particles' box at the start (m, per axis): :func:`build`'s ``extent``."""
+        return tuple(float(e) for e in self.high - self.low)
+
+
+def layout(scenario: Scenario, chunk: int = CHUNK_POINTS) -> Layout:
+    """The scenario's particles counted chunk by chunk (``chunk`` lattice points at a time, the
+    chunks let go): per body the count, the box, the largest h; the errors of :func:`particles`
+    (a body without particle) and :func:`boundaries` (a boundary that selects none), raised as
+    there. What a decomposed run's rank knows of the whole run before it makes its own part
+    (:func:`block_particles`)."""
+    d = scenario.simulation.dimension
+    names = [b.name for b in scenario.bodies]
+    moving = [(k, bc) for k, bc in enumerate(scenario.boundaries) if isinstance(bc, VelocityBoundary)]
+    selected = {k: 0 for k, _ in moving}
+    counts, all_slabs, chunks = [], [], []
+    low, high = np.full(3, np.inf), np.full(3, -np.inf)
+    first = 0
+    for b, body in enumerate(scenario.bodies):
+        slabs = _slabs(scenario, b)
+        cuts = _cuts(slabs.generated, chunk)
+        n = 0
+        for a, e in zip(cuts[:-1], cuts[1:]):
+            x, _ = slabs.make(a, e)
+            chunks.append((b, int(a), int(e), first + n, len(x)))
+            n += len(x)
+            if len(x):
+                low, high = np.minimum(low, x.min(axis=0)), np.maximum(high, x.max(axis=0))
+                ids = np.full(len(x), b, dtype=np.int32)
+                for k, bc in moving:
+                    selected[k] += int(np.count_nonzero(_selection(bc, names, d, ids, x)))
+        if n == 0:
+            raise _no_particle(scenario, b)
+        counts.append(n)
+        all_slabs.append(slabs)
+        first += n
+    for k, bc in moving:
+        if not selected[k]:
+            raise input_error(scenario, f"boundaries.{k}", f"selects no particle of body {bc.body!r}")
+    h_max = max(scenario.sph.h_factor * body.dx for body in scenario.bodies)
+    return Layout(counts=counts, slabs=all_slabs, chunks=chunks, low=low, high=high, h_max=float(h_max))
+
+
+def _cuts(generated: np.ndarray, chunk: int) -> np.ndarray:
+    """Slab indices that cut consecutive slabs into runs of about ``chunk`` lattice points (a slab
+    of more stays whole), from 0 to the slab count."""
+    if generated.size == 0:
+        return np.zeros(1, dtype=np.int64)
+    group = (np.cumsum(generated) - 1) // max(int(chunk), 1)
+    return np.concatenate([[0], np.flatnonzero(np.diff(group)) + 1, [generated.size]])
+
+
+def block_particles(scenario: Scenario, keep: tuple[int, int], lay: Layout) -> dict[str, np.ndarray]:
+    """The :func:`particles` columns of the particles ``keep`` = (lo, hi) of the particle order
+    only, made from the chunks of ``lay`` (:func:`layout`) that hold them and written into
+    columns of hi - lo: the same values to the bit (every point of a lattice, and every column of
+    a particle, is computed from its own data)."""
+    lo, hi = keep
+    empty = _body_columns(scenario, 0, np.zeros((0, 3)), np.zeros(0))
+    cols = {k: np.empty((hi - lo, *v.shape[1:]), dtype=v.dtype) for k, v in empty.items()}
+    for b, a, e, first, n in lay.chunks:
+        if n == 0 or first + n <= lo or first >= hi:
+            continue
+        x, volume = lay.slabs[b].make(a, e)
+        start, end = max(lo - first, 0), min(hi - first, n)
+        for k, v in _body_columns(scenario, b, x[start:end], volume[start:end]).items():
+            cols[k][first + start - lo:first + end - lo] = v
+    return cols
 
 
 def art_offsets(scenario: Scenario, device) -> np.ndarray:
@@ -235,32 +363,32 @@ def artificial_stress_offset(dimension: int, kernel: str, h_factor: float, expon
     return float(np.sum(fn * rdw) / np.sum(rdw))
 
 
-def seed_flaws(scenario: Scenario, data: dict[str, np.ndarray], keep: tuple[int, int] | None = None
-               ) -> flaw_seeding.Flaws:
+def seed_flaws(scenario: Scenario, counts, keep: tuple[int, int] | None = None,
+               chunk: int = flaw_seeding.CHUNK) -> flaw_seeding.Flaws:
     """Weibull flaws (sphwarp/setup/flaws.py) for the bodies of brittle materials (weibull_k > 0),
-    reproducible from simulation.seed. With ``keep`` = (lo, hi): every body's draws made, the
-    flaws of the particles lo .. hi - 1 kept (a decomposed run's rank: sphwarp/parallel/start.py)."""
+    reproducible from simulation.seed; ``counts``: the particles of each body. With ``keep`` =
+    (lo, hi): every body's draws made, in bounded chunks, the flaws of the particles lo .. hi - 1
+    kept (a decomposed run's rank: sphwarp/parallel/start.py; ``chunk`` draws at a time); the bodies
+    after hi drawn for no one."""
     d = scenario.simulation.dimension
     rng = np.random.default_rng(scenario.simulation.seed)
     parts = []
     materials = scenario.materials_resolved()
     first = 0  # the body's first particle
     for b, body in enumerate(scenario.bodies):
-        n = int(np.count_nonzero(data["body"] == b))
+        n = int(counts[b])
         mine = None if keep is None else (min(max(keep[0] - first, 0), n), min(max(keep[1] - first, 0), n))
+        past = keep is not None and first >= keep[1]  # (no later draw is anyone's)
         first += n
         mat = materials[body.material]
-        if mat.weibull_k > 0.0:
+        if mat.weibull_k > 0.0 and not past:
             vol = flaw_seeding.flaw_volume(n, body.dx, d, geometry.particle_volume(body.dx, d, body.lattice))
             if mat.flaw_model == "probabilistic":
-                got = flaw_seeding.seed_probabilistic(n, vol, mat.weibull_k, mat.weibull_m, rng)
-                if mine is not None:  # (two numbers a particle)
-                    got = flaw_seeding.Flaws(np.arange(0, 2 * (mine[1] - mine[0]) + 1, 2, dtype=np.int64),
-                                             got.thresholds[2 * mine[0]:2 * mine[1]])
-                parts.append(got)
+                parts.append(flaw_seeding.seed_probabilistic(n, vol, mat.weibull_k, mat.weibull_m, rng, keep=mine,
+                                                                     chunk=chunk))
             else:
                 parts.append(flaw_seeding.seed_body(n, vol, mat.weibull_k, mat.weibull_m, rng, factor=mat.flaw_factor,
-                                                    keep=mine))
+                                                    keep=mine, chunk=chunk))
         else:
             kept = n if mine is None else mine[1] - mine[0]
             parts.append(flaw_seeding.Flaws(np.zeros(kept + 1, dtype=np.int64), np.zeros(0)))
@@ -270,9 +398,12 @@ def seed_flaws(scenario: Scenario, data: dict[str, np.ndarray], keep: tuple[int,
     return result
 
 
-def boundaries(scenario: Scenario, data: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, list]:
+def boundaries(scenario: Scenario, data: dict[str, np.ndarray], check: bool = True
+               ) -> tuple[np.ndarray, np.ndarray, list]:
     """Per-particle velocity constraints (mask and prescribed velocity, (N, 3) each) and the mirror
-    planes (``boundary.Plane`` structs) of the scenario's boundaries."""
+    planes (``boundary.Plane`` structs) of the scenario's boundaries, for the particles ``data``
+    (:func:`particles` or :func:`block_particles` columns); ``check``: a velocity boundary that
+    selects none of them is the scenario's error (a part of the particles: :func:`layout` checks)."""
     n = len(data["m"])
     mask = np.zeros((n, 3))
     prescribed = np.zeros((n, 3))
@@ -282,11 +413,8 @@ def boundaries(scenario: Scenario, data: dict[str, np.ndarray]) -> tuple[np.ndar
     d = scenario.simulation.dimension
     for k, b in enumerate(scenario.boundaries):
         if isinstance(b, VelocityBoundary):
-            sel = data["body"] == names.index(b.body)
-            if b.region is not None:
-                lo, hi = np.asarray(b.region.min), np.asarray(b.region.max)
-                sel &= np.all((data["x"][:, :d] >= lo[:d]) & (data["x"][:, :d] <= hi[:d]), axis=1)
-            if not sel.any():
+            sel = _selection(b, names, d, data["body"], data["x"])
+            if check and not sel.any():
                 raise input_error(scenario, f"boundaries.{k}", f"selects no particle of body {b.body!r}")
             for c in b.components:
                 a = "xyz".index(c)
@@ -299,3 +427,14 @@ def boundaries(scenario: Scenario, data: dict[str, np.ndarray]) -> tuple[np.ndar
             p.friction = b.friction
             planes.append(p)
     return mask, prescribed, planes
+
+
+def _selection(boundary: VelocityBoundary, names: list[str], dimension: int, body: np.ndarray,
+               x: np.ndarray) -> np.ndarray:
+    """The particles (``body`` ids, positions ``x`` (m)) a velocity boundary holds: its body's, in
+    its region where it has one."""
+    sel = body == names.index(boundary.body)
+    if boundary.region is not None:
+        lo, hi = np.asarray(boundary.region.min), np.asarray(boundary.region.max)
+        sel &= np.all((x[:, :dimension] >= lo[:dimension]) & (x[:, :dimension] <= hi[:dimension]), axis=1)
+    return sel

@@ -39,6 +39,13 @@ import dataclasses
 
 import numpy as np
 
+#: Random draws made at a time where only some particles' flaws are kept (``keep``: a decomposed
+#: run's rank): bounds the host memory of the draws to a few times 8 bytes a draw of this, whatever
+#: the body's size. The draws are the whole body's all the same: NumPy's Generator continues one
+#: stream across calls (a bounded integer's 32-bit halves are buffered in the bit generator), so
+#: calls of sizes adding up to n give the numbers, in order, of one call of size n.
+CHUNK = 1 << 20
+
 
 @dataclasses.dataclass
 class Flaws:
@@ -67,22 +74,26 @@ class Flaws:
 
 
 def seed_body(n: int, volume: float, k: float, m: float, rng: np.random.Generator,
-              factor: float = 1.0, keep: tuple[int, int] | None = None) -> Flaws:
+              factor: float = 1.0, keep: tuple[int, int] | None = None, chunk: int = CHUNK) -> Flaws:
     """Seed the flaws of one brittle body of ``n`` particles and volume ``volume`` (m^3):
     round(``factor`` N_c) flaws, N_c the number that gives every particle one (``factor`` >= 1).
-    With ``keep`` = (lo, hi): the same draws, and of their flaws those of the particles lo .. hi - 1
-    only (the flaws of a decomposed run's rank, sphwarp/parallel/start.py; offsets of hi - lo + 1)."""
+    With ``keep`` = (lo, hi): the same draws, made ``chunk`` at a time, and of their flaws those of
+    the particles lo .. hi - 1 only (the flaws of a decomposed run's rank,
+    sphwarp/parallel/start.py; offsets of hi - lo + 1): the host holds the kept flaws and a flag a
+    particle (1 byte), never the body's N ln N draws."""
     if factor < 1.0:
         raise ValueError(f"flaw factor must be at least 1, got {factor}")
     if n == 0:
         return Flaws(np.zeros(1, dtype=np.int64), np.zeros(0))
+    if keep is not None:
+        return _seed_body_kept(n, volume, k, m, rng, factor, keep, chunk)
     draws: list[np.ndarray] = []
     covered = np.zeros(n, dtype=bool)
     total = 0
     while not covered.all():
         # Expected remaining draws to cover the rest: ~ n ln(uncovered) + n; draw that many.
         missing = int(n - covered.sum())
-        batch = int(n * (np.log(missing) + 1.0)) + 16
+        batch = _batch(n, missing)
         idx = rng.integers(0, n, size=batch)
         draws.append(idx)
         covered[idx] = True
@@ -92,33 +103,100 @@ def seed_body(n: int, volume: float, k: float, m: float, rng: np.random.Generato
     # first draws (an unbuffered minimum per particle, O(draws); np.unique would sort them).
     first = np.full(n, idx.size, dtype=np.int64)
     np.minimum.at(first, idx, np.arange(idx.size, dtype=np.int64))
-    n_flaws = int(first.max()) + 1
-    if factor > 1.0:
-        # Deal on with the same rule: the draws already made, then more from the same stream.
-        n_flaws = max(n_flaws, int(round(factor * n_flaws)))
-        if n_flaws > idx.size:
-            idx = np.concatenate([idx, rng.integers(0, n, size=n_flaws - idx.size)])
+    n_flaws = _dealt(int(first.max()) + 1, factor)
+    if n_flaws > idx.size:  # (factor > 1: deal on with the same rule, from the same stream)
+        idx = np.concatenate([idx, rng.integers(0, n, size=n_flaws - idx.size)])
     idx = idx[:n_flaws]
-    if keep is None:
-        j = np.arange(1, n_flaws + 1, dtype=np.float64)
-    else:  # flaw number j of the whole body's list, for the kept particles' flaws (in that order)
-        sel = np.flatnonzero((idx >= keep[0]) & (idx < keep[1]))
-        idx, n = idx[sel] - keep[0], keep[1] - keep[0]
-        j = sel.astype(np.float64) + 1.0
-    eps = (j / (k * volume)) ** (1.0 / m)
+    return _grouped(idx, _threshold(np.arange(1, n_flaws + 1, dtype=np.float64), k, volume, m), n)
+
+
+def _batch(n: int, missing: int) -> int:
+    """The draws of the next batch while ``missing`` of ``n`` particles have no flaw: the
+    expected number that covers them, about n ln(missing) + n."""
+    return int(n * (np.log(missing) + 1.0)) + 16
+
+
+def _dealt(covering: int, factor: float) -> int:
+    """The flaws dealt: the first ``covering`` draws give every particle one; ``factor`` > 1 deals
+    on with the same rule to round(factor covering)."""
+    return max(covering, int(round(factor * covering))) if factor > 1.0 else covering
+
+
+def _threshold(j: np.ndarray, k: float, volume: float, m: float) -> np.ndarray:
+    """The activation strain of flaw number ``j`` (1-based, float64) of a body of ``volume`` (m^3):
+    eps_j = (j / (k V))^(1/m), each from its own j."""
+    return (j / (k * volume)) ** (1.0 / m)
+
+
+def _grouped(idx: np.ndarray, eps: np.ndarray, n: int) -> Flaws:
+    """Flaws of thresholds ``eps`` dealt to particles ``idx`` (in [0, n)), in dealing order,
+    grouped by particle (ascending within each)."""
     offsets = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(idx, minlength=n), out=offsets[1:])
     return Flaws(offsets, eps[_order_by_particle(idx, n)])
 
 
-def seed_probabilistic(n: int, volume: float, k: float, m: float, rng: np.random.Generator) -> Flaws:
+def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Generator, factor: float,
+                    keep: tuple[int, int], chunk: int) -> Flaws:
+    """:func:`seed_body`'s flaws of the particles ``keep`` = (lo, hi), its draws made ``chunk`` at a
+    time: the batches of the same sizes from the same stream, each particle's first cover found
+    as they come (the draw that covers the last particle ends the dealing, as the largest first
+    draw does there), and of each chunk the kept particles' draws (4 bytes), their thresholds
+    (8) and their places in the chunk (4, until the dealing's end is known)."""
+    lo, hi = keep
+    covered = np.zeros(n, dtype=bool)
+    n_covered, made, covering = 0, 0, 0  # particles with a flaw, draws made, the covering draw + 1
+    kept: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (first draw, places, particles, eps)
+
+    def deal(size: int) -> None:
+        nonlocal n_covered, made, covering
+        while size > 0:
+            idx = rng.integers(0, n, size=min(chunk, size))
+            if not covering:
+                fresh = np.flatnonzero(~covered[idx])
+                if fresh.size:
+                    new, first = np.unique(idx[fresh], return_index=True)
+                    covered[new] = True
+                    n_covered += new.size
+                    if n_covered == n:
+                        covering = made + int(fresh[first].max()) + 1
+            mine = np.flatnonzero((idx >= lo) & (idx < hi))
+            eps = _threshold((made + mine).astype(np.float64) + 1.0, k, volume, m)
+            kept.append((made, mine.astype(np.int32), (idx[mine] - lo).astype(np.int32), eps))
+            made += idx.size
+            size -= idx.size
+
+    while not covering:
+        deal(_batch(n, n - n_covered))
+    n_flaws = _dealt(covering, factor)
+    if n_flaws > made:
+        deal(n_flaws - made)
+    cuts = [int(np.searchsorted(places, n_flaws - first)) for first, places, _, _ in kept]
+    idx = np.concatenate([part[:cut] for (_, _, part, _), cut in zip(kept, cuts)])
+    eps = np.concatenate([part[:cut] for (_, _, _, part), cut in zip(kept, cuts)])
+    del kept
+    return _grouped(idx, eps, hi - lo)
+
+
+def seed_probabilistic(n: int, volume: float, k: float, m: float, rng: np.random.Generator,
+                       keep: tuple[int, int] | None = None, chunk: int = CHUNK) -> Flaws:
     """The probabilistic flaws of one brittle body of ``n`` particles and volume ``volume`` (m^3):
-    per particle the pair (eps_min, x), x = k V_p eps_min^m ~ Exp(1), V_p = volume / n."""
+    per particle the pair (eps_min, x), x = k V_p eps_min^m ~ Exp(1), V_p = volume / n. With
+    ``keep`` = (lo, hi): the same draws, made ``chunk`` at a time, the pairs of the particles
+    lo .. hi - 1 kept (offsets of hi - lo + 1)."""
     if n == 0:
         return Flaws(np.zeros(1, dtype=np.int64), np.zeros(0))
-    x = rng.standard_exponential(n)
+    if keep is None:
+        x = rng.standard_exponential(n)
+    else:
+        parts, made = [np.zeros(0)], 0
+        while made < n:
+            got = rng.standard_exponential(min(chunk, n - made))
+            parts.append(got[min(max(keep[0] - made, 0), got.size):min(max(keep[1] - made, 0), got.size)])
+            made += got.size
+        x = np.concatenate(parts)
     eps_min = (x / (k * volume / n)) ** (1.0 / m)
-    return Flaws(np.arange(0, 2 * n + 1, 2, dtype=np.int64), np.column_stack([eps_min, x]).ravel())
+    return Flaws(np.arange(0, 2 * x.size + 1, 2, dtype=np.int64), np.column_stack([eps_min, x]).ravel())
 
 
 def _order_by_particle(idx: np.ndarray, n: int) -> np.ndarray:
