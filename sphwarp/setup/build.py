@@ -169,7 +169,7 @@ def step_config(scenario: Scenario, strength: bool, damage: bool,
 #: Lattice points made at a time by :func:`layout` and :func:`block_particles` (a decomposed run's
 #: start: a rank's part of the particles without the rest): bounds their host memory to a few
 #: hundred bytes a point of this, or a slab of the lattice (shape_slabs) where one holds more.
-CHUNK_POINTS = 1 << 20
+CHUNK_POINTS = 1 << 16
 
 _COLUMNS = ("x", "v", "m", "h", "rho", "e", "mat", "body", "dx", "alpha")
 

@@ -44,7 +44,7 @@ import numpy as np
 #: the body's size. The draws are the whole body's all the same: NumPy's Generator continues one
 #: stream across calls (a bounded integer's 32-bit halves are buffered in the bit generator), so
 #: calls of sizes adding up to n give the numbers, in order, of one call of size n.
-CHUNK = 1 << 20
+CHUNK = 1 << 16
 
 
 @dataclasses.dataclass
@@ -142,11 +142,15 @@ def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Ge
     time: the batches of the same sizes from the same stream, each particle's first cover found
     as they come (the draw that covers the last particle ends the dealing, as the largest first
     draw does there), and of each chunk the kept particles' draws (4 bytes), their thresholds
-    (8) and their places in the chunk (4, until the dealing's end is known)."""
+    (8) and their places in the chunk (4, until the dealing's end is known): about 28 bytes a
+    kept flaw at the peak, the grouping by particle's."""
     lo, hi = keep
     covered = np.zeros(n, dtype=bool)
     n_covered, made, covering = 0, 0, 0  # particles with a flaw, draws made, the covering draw + 1
-    kept: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (first draw, places, particles, eps)
+    firsts: list[int] = []  # per chunk: its first draw,
+    places: list[np.ndarray] = []  # the kept draws' places in it,
+    owners: list[np.ndarray] = []  # their particles (from lo),
+    strains: list[np.ndarray] = []  # their thresholds
 
     def deal(size: int) -> None:
         nonlocal n_covered, made, covering
@@ -161,8 +165,10 @@ def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Ge
                     if n_covered == n:
                         covering = made + int(fresh[first].max()) + 1
             mine = np.flatnonzero((idx >= lo) & (idx < hi))
-            eps = _threshold((made + mine).astype(np.float64) + 1.0, k, volume, m)
-            kept.append((made, mine.astype(np.int32), (idx[mine] - lo).astype(np.int32), eps))
+            firsts.append(made)
+            places.append(mine.astype(np.int32))
+            owners.append((idx[mine] - lo).astype(np.int32))
+            strains.append(_threshold((made + mine).astype(np.float64) + 1.0, k, volume, m))
             made += idx.size
             size -= idx.size
 
@@ -171,10 +177,12 @@ def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Ge
     n_flaws = _dealt(covering, factor)
     if n_flaws > made:
         deal(n_flaws - made)
-    cuts = [int(np.searchsorted(places, n_flaws - first)) for first, places, _, _ in kept]
-    idx = np.concatenate([part[:cut] for (_, _, part, _), cut in zip(kept, cuts)])
-    eps = np.concatenate([part[:cut] for (_, _, _, part), cut in zip(kept, cuts)])
-    del kept
+    cuts = [int(np.searchsorted(at, n_flaws - first)) for first, at in zip(firsts, places)]
+    places.clear()
+    idx = np.concatenate([part[:cut] for part, cut in zip(owners, cuts)])
+    owners.clear()
+    eps = np.concatenate([part[:cut] for part, cut in zip(strains, cuts)])
+    strains.clear()
     return _grouped(idx, eps, hi - lo)
 
 
@@ -207,7 +215,9 @@ def _order_by_particle(idx: np.ndarray, n: int) -> np.ndarray:
     m = idx.size
     if m and n > (2**62) // m:
         return np.argsort(idx, kind="stable")
-    key = idx.astype(np.int64) * m + np.arange(m, dtype=np.int64)
+    key = idx.astype(np.int64)  # (built in place: 16 bytes a flaw at most besides idx)
+    key *= m
+    key += np.arange(m, dtype=np.int64)
     key.sort()
     key %= m
     return key
