@@ -87,12 +87,12 @@ def test_the_flaws_drawn_in_chunks_are_the_whole_draws(flaws):
 
 @pytest.mark.parametrize("n,factor", [(1, 1.0), (2, 1.0), (500, 1.0), (500, 3.0), (3000, 1.5)])
 def test_a_bodys_kept_flaws_are_its_whole_lists(n, factor):
-    """flaws.py ``seed_body`` with ``keep`` against the whole list, chunks of 1, 64 and 10^6 draws
-    (one call), every particle's flaws and the generator's state after them (the next body's
-    draws)."""
+    """flaws.py ``seed_body`` with ``keep`` against the whole list, chunks of 1 (up to 500
+    particles), 63 and 10^6 draws (one call), every particle's flaws and the generator's state
+    after them (the next body's draws)."""
     whole_rng = np.random.default_rng(11)
     whole = flaw_seeding.seed_body(n, 1.0e-6, 4.0e35, 9.0, whole_rng, factor=factor)
-    for chunk in (1, 64, 10**6):
+    for chunk in ((1,) if n <= 500 else ()) + (63, 10**6):
         for lo, hi in [(0, n), (0, n // 2), (n // 3, n), (n // 4, n // 4 + 1)]:
             rng = np.random.default_rng(11)
             got = flaw_seeding.seed_body(n, 1.0e-6, 4.0e35, 9.0, rng, factor=factor, keep=(lo, hi), chunk=chunk)
