@@ -120,7 +120,7 @@ def test_a_ranks_start_holds_its_share_not_the_run():
     2D lattice at dx = 0.1 mm, every body brittle (6e4 particles, 7.2e5 flaws): the whole build
     peaks at about 0.38 kB a particle (the lattice's columns, the N ln N draws and their sort),
     a rank at its share (1/8 = 0.125) and the bounded chunks, the cover flags (1 byte a particle)
-    and a fixed part: measured 0.13 to 0.16 of the whole's over ranks 0, 3, 7; asserted below
+    and a fixed part: measured 0.10 to 0.12 of the whole's over ranks 0, 3, 7; asserted below
     twice the share."""
     scenario = load_scenario(ROOT / "scenarios" / "tensile_rod.toml",
                              ["bodies.0.dx=1e-4", "bodies.1.dx=1e-4", "bodies.2.dx=1e-4",

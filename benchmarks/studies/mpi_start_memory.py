@@ -7,6 +7,7 @@ block, no engine).
 
     python benchmarks/studies/mpi_start_memory.py [--ranks 2] [--dx 1e-3] [--precision float32]
                                                   [--steps 2] [--device cpu] [--modes one,whole,own,setup]
+                                                  [--set KEY=VALUE ...]
     python benchmarks/studies/mpi_start_memory.py --as-rank 7/8 --dx 2.5e-4    # one rank's setup, no MPI
 
 The 3D basalt bullet (scenarios/basalt_bullet_300_3d.toml: about 1.3e5 particles at dx = 1 mm,
@@ -18,8 +19,10 @@ loading (a throw-away 2-particle-per-body run, or for ``setup`` a coarse host se
 start, and after ``--steps`` steps; ``setup`` reports the tracemalloc peak of the host setup
 (NumPy's arrays: what start.py holds) and its seconds instead. ``--as-rank r/R`` runs the
 ``setup`` of rank r of R in this process without MPI (the same blocks as R ranks would make), to
-reach run sizes whose R ranks would not fit this machine at once. One JSON line per mode and
-rank, then a table (MiB).
+reach run sizes whose R ranks would not fit this machine at once. ``--set`` overrides a scenario
+key as the CLI's does (e.g. ``--set 'materials.basalt.base="basalt"' --set materials.basalt.weibull_k=0``:
+no flaws, to tell the particles' bytes from the flaws'). One JSON line per mode and rank, then a
+table (MiB).
 """
 
 from __future__ import annotations
@@ -49,9 +52,9 @@ def setup_peaks(args, rank: int, size: int) -> dict:
     from sphwarp.setup.scenario import load_scenario
 
     precision = f'simulation.precision="{args.precision}"'
-    coarse = load_scenario(SCENARIO, ["bodies.0.dx=2e-3", "bodies.1.dx=8e-3", precision])
+    coarse = load_scenario(SCENARIO, ["bodies.0.dx=2e-3", "bodies.1.dx=8e-3", precision, *args.overrides])
     block_rows(host_setup(coarse, args.device, (rank, size)), args.precision)  # (the imports, Warp's modules)
-    scenario = load_scenario(SCENARIO, [f"bodies.0.dx={args.dx}", f"bodies.1.dx={args.dx}", precision])
+    scenario = load_scenario(SCENARIO, [f"bodies.0.dx={args.dx}", f"bodies.1.dx={args.dx}", precision, *args.overrides])
     before = _peak_mib()
     tracemalloc.start()
     start = time.perf_counter()
@@ -82,9 +85,11 @@ def worker(args) -> None:
                 print(json.dumps(row), flush=True)
         return
     device = rank_device(args.device, comm)
-    overrides = [f"bodies.0.dx={args.dx}", f"bodies.1.dx={args.dx}", f'simulation.precision="{args.precision}"']
+    overrides = [f"bodies.0.dx={args.dx}", f"bodies.1.dx={args.dx}", f'simulation.precision="{args.precision}"',
+                 *args.overrides]
     warm = Simulation.from_file(SCENARIO, overrides=[f"bodies.0.dx={4 * args.dx}", f"bodies.1.dx={10 * args.dx}",
-                                                     f'simulation.precision="{args.precision}"'], device=device)
+                                                     f'simulation.precision="{args.precision}"', *args.overrides],
+                                device=device)
     warm.step(2)  # (the kernel modules loaded: the same on every rank and mode)
     del warm
     before = _peak_mib()
@@ -122,6 +127,8 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--device", default="cpu")
     p.add_argument("--modes", default="one,whole,own,setup", help="which jobs to run (comma-separated)")
     p.add_argument("--as-rank", default=None, metavar="r/R", help="the setup of rank r of R here, without MPI")
+    p.add_argument("--set", action="append", default=[], dest="overrides", metavar="KEY=VALUE",
+                   help="a scenario override (repeatable)")
     p.add_argument("--mode", default=None, help=argparse.SUPPRESS)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -139,7 +146,8 @@ def main(argv=None) -> list[dict]:
     rows = []
     for mode in args.modes.split(","):
         cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--mode", mode, "--dx", str(args.dx),
-               "--precision", args.precision, "--steps", str(args.steps), "--device", args.device]
+               "--precision", args.precision, "--steps", str(args.steps), "--device", args.device,
+               *[f"--set={o}" for o in args.overrides]]
         if mode != "one":
             cmd = [mpiexec, "-n", str(args.ranks), *cmd]
         done = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tempfile.gettempdir())

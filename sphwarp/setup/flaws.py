@@ -141,16 +141,15 @@ def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Ge
     """:func:`seed_body`'s flaws of the particles ``keep`` = (lo, hi), its draws made ``chunk`` at a
     time: the batches of the same sizes from the same stream, each particle's first cover found
     as they come (the draw that covers the last particle ends the dealing, as the largest first
-    draw does there), and of each chunk the kept particles' draws (4 bytes), their thresholds
-    (8) and their places in the chunk (4, until the dealing's end is known): about 28 bytes a
-    kept flaw at the peak, the grouping by particle's."""
+    draw does there), and of each chunk the kept draws' particles and places (4 bytes each); then
+    each chunk's flaws, their thresholds computed from their numbers, put into their particles'
+    rows in dealing order (a counting sort): about 16 bytes a kept flaw at the peak."""
     lo, hi = keep
     covered = np.zeros(n, dtype=bool)
     n_covered, made, covering = 0, 0, 0  # particles with a flaw, draws made, the covering draw + 1
     firsts: list[int] = []  # per chunk: its first draw,
-    places: list[np.ndarray] = []  # the kept draws' places in it,
-    owners: list[np.ndarray] = []  # their particles (from lo),
-    strains: list[np.ndarray] = []  # their thresholds
+    places: list[np.ndarray | None] = []  # the kept draws' places in it,
+    owners: list[np.ndarray | None] = []  # their particles (from lo)
 
     def deal(size: int) -> None:
         nonlocal n_covered, made, covering
@@ -168,7 +167,6 @@ def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Ge
             firsts.append(made)
             places.append(mine.astype(np.int32))
             owners.append((idx[mine] - lo).astype(np.int32))
-            strains.append(_threshold((made + mine).astype(np.float64) + 1.0, k, volume, m))
             made += idx.size
             size -= idx.size
 
@@ -177,13 +175,28 @@ def _seed_body_kept(n: int, volume: float, k: float, m: float, rng: np.random.Ge
     n_flaws = _dealt(covering, factor)
     if n_flaws > made:
         deal(n_flaws - made)
+    kept = hi - lo
     cuts = [int(np.searchsorted(at, n_flaws - first)) for first, at in zip(firsts, places)]
-    places.clear()
-    idx = np.concatenate([part[:cut] for part, cut in zip(owners, cuts)])
-    owners.clear()
-    eps = np.concatenate([part[:cut] for part, cut in zip(strains, cuts)])
-    strains.clear()
-    return _grouped(idx, eps, hi - lo)
+    offsets = np.zeros(kept + 1, dtype=np.int64)
+    for part, cut in zip(owners, cuts):
+        particle, count = np.unique(part[:cut], return_counts=True)
+        offsets[1 + particle] += count
+    np.cumsum(offsets, out=offsets)
+    cursor = offsets[:-1].copy()  # each particle's next free row
+    eps = np.empty(int(offsets[-1]))
+    for c, (first, cut) in enumerate(zip(firsts, cuts)):
+        owner, at = owners[c][:cut], places[c][:cut]
+        owners[c] = places[c] = None  # (let go as placed)
+        if owner.size == 0:
+            continue
+        order = _order_by_particle(owner, kept)  # (within the chunk, in dealing order)
+        owner = owner[order]
+        runs = np.flatnonzero(np.concatenate([[True], owner[1:] != owner[:-1]]))  # each particle's first
+        sizes = np.diff(np.append(runs, owner.size))
+        rank = np.arange(owner.size) - np.repeat(runs, sizes)
+        eps[cursor[owner] + rank] = _threshold((first + at[order]).astype(np.float64) + 1.0, k, volume, m)
+        cursor[owner[runs]] += sizes
+    return Flaws(offsets, eps)
 
 
 def seed_probabilistic(n: int, volume: float, k: float, m: float, rng: np.random.Generator,
