@@ -2,6 +2,7 @@
 fits and its comparison with the experiment, on fragments whose answers are known exactly."""
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -124,3 +125,24 @@ def test_the_resolved_fit_leaves_out_the_spray_and_the_core():
     assert rows["speed_mass_k_resolved"]["differences"] == pytest.approx([0.0], abs=1e-9)
     assert rows["speed_at_1e-3_resolved"]["differences"] == pytest.approx([0.0], abs=1e-9)
     assert rows["speed_mass_k"]["flagged"] and not rows["speed_mass_k_resolved"]["flagged"]
+
+
+def test_median_speeds_per_decade_against_the_experiments_line():
+    """Fragments exactly on v = 6.4 (m/M)^-0.155 symmetric in log m about each decade's centre:
+    the median of each decade is the line at the centre, exactly; the largest and fragments of
+    fewer than 5 particles are left out."""
+    reference = report.load_reference()
+    centres = [math.sqrt(lo * hi) for lo, hi in report.SPEED_BINS]
+    frac = np.array([0.31] + [c * f for c in centres for f in (0.5, 1.0, 2.0)] + [3e-4])
+    speed = 6.4 * frac ** -0.155
+    speed[0], speed[-1] = 1.35, 5000.0  # the core, and a 2-particle clump of spray
+    count = np.full(frac.size, 50)
+    count[-1] = 2
+    velocity = speed[:, None] * np.array([1.0, 0.0, 0.0])
+    s = report.summary(frac * 0.303, velocity, count, 0.303)
+    assert [b["n"] for b in s["binned_speeds"]] == [3, 3, 3]
+    rows = {r["name"]: r for r in report.comparison_rows([{"summary": s}], reference)}
+    for b, c in enumerate(centres):
+        r = rows[f"median_speed_{b}"]
+        assert r["values"][0] == pytest.approx(6.4 * c ** -0.155, rel=1e-12)
+        assert r["differences"] == pytest.approx([0.0], abs=1e-12)

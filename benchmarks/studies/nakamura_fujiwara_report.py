@@ -105,6 +105,7 @@ def summary(mass: np.ndarray, velocity: np.ndarray, particle_count: np.ndarray, 
     fit = power_law_fit(frac[big], speed[big])
     out["speed_mass_fit"] = None if fit is None else {"A_m_s": fit[0], "k": fit[1], "n": int(big.sum())}
     out["resolved_speed_mass_fit"] = resolved_fit(frac, speed, count)
+    out["binned_speeds"] = binned_speeds(frac, speed, count, min_particles)
     order = np.argsort(-frac)
     cumulative = np.arange(1, len(frac) + 1)
     fine = big[order] & (frac[order] >= FINE_RANGE[0]) & (frac[order] <= FINE_RANGE[1])
@@ -122,6 +123,25 @@ def resolved_fit(frac, speed, count) -> dict | None:
     resolved[:1] = False
     fit = power_law_fit(frac[resolved], speed[resolved])
     return None if fit is None else {"A_m_s": fit[0], "k": fit[1], "n": int(resolved.sum())}
+
+
+#: Decades of m / M_target whose fragments' median speed is compared with the experiment's line at
+#: the decade's geometric centre (``binned_speeds``): a measure that no few outliers can tilt.
+SPEED_BINS = ((1e-5, 1e-4), (1e-4, 1e-3), (1e-3, 1e-2))
+
+
+def binned_speeds(frac, speed, count, min_particles: int = 5) -> list[dict]:
+    """Per decade of :data:`SPEED_BINS`: the number of fragments of at least ``min_particles``
+    particles in it, the largest left out, and their median speed (m/s; None where empty)."""
+    frac, speed, count = (np.asarray(a) for a in (frac, speed, count))
+    ok = count >= min_particles
+    ok[:1] = False
+    out = []
+    for lo, hi in SPEED_BINS:
+        sel = ok & (frac >= lo) & (frac < hi)
+        out.append({"lo": lo, "hi": hi, "n": int(sel.sum()),
+                    "median_m_s": float(np.median(speed[sel])) if sel.any() else None})
+    return out
 
 
 def impact_angle(velocity) -> float | None:
@@ -178,6 +198,10 @@ CAUSES = {
                              "momentum the shattered shell takes (damaged strength) and how finely it breaks (flaws, "
                              "resolution); the films followed the outer, faster fragments only",
     "speed_at_1e-3_resolved": "as the resolved fragments' exponent",
+    "median_speed_0": "the speeds the surface fragments get: the artificial viscosity's dissipation of the stress "
+                      "wave that throws them off, which shrinks with h (the trend with resolution shows it)",
+    "median_speed_1": "as the smaller decade",
+    "median_speed_2": "as the smaller decade",
     "cumulative_exponent": "the fine fragments are a few particles at this resolution: the distribution's tail is "
                            "set by dx until it converges",
 }
@@ -217,6 +241,11 @@ def comparison_rows(cases: list[dict], reference: dict) -> list[dict]:
             [f["k"] if f else None for f in fits], fit["k"], None)
         row("speed_at_1e-3" + suffix, f"fit speed at m/M = 1e-3 (m/s) ({label_of})",
             [f["A_m_s"] * 1e-3 ** -f["k"] if f else None for f in fits], fit["A_m_s"] * 1e-3 ** -fit["k"], None)
+    for b, (lo, hi) in enumerate(SPEED_BINS):
+        centre = math.sqrt(lo * hi)
+        row(f"median_speed_{b}", f"median fragment speed, m/M in [{lo:g}, {hi:g}) (m/s; NF91: its line at {centre:.2g})",
+            [(c["summary"].get("binned_speeds") or [{}] * len(SPEED_BINS))[b].get("median_m_s") for c in cases],
+            fit["A_m_s"] * centre ** -fit["k"], None)
     row("cumulative_exponent", "fine-fragment exponent of N(>= m)", [c["summary"]["cumulative_exponent"] for c in cases],
         exp["cumulative_power_law"]["exponent"], None)
     row("n_fragments", "fragments", [c["summary"]["n_fragments"] for c in cases], None, None)
@@ -289,12 +318,16 @@ def plot(cases: list[dict], reference: dict, path: Path) -> Path:
 
     exp, ba = reference["experiment"], reference["benz_asphaug_1994"]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+    def short(case):
+        text = label(case)
+        return text if len(text) <= 48 else text[:45] + "..."
+
     for k, c in enumerate(cases):
         s = c["summary"]
         frac = np.sort(np.asarray(s["fraction"]))[::-1]
         if frac.size:
-            ax1.step(frac, np.arange(1, frac.size + 1), where="post", color=f"C{k}", label=f"sphwarp {label(c)}")
-            ax2.plot(s["fraction"], s["speed_m_s"], "o", ms=3, color=f"C{k}", alpha=0.6, label=f"sphwarp {label(c)}")
+            ax1.step(frac, np.arange(1, frac.size + 1), where="post", color=f"C{k}", label=f"sphwarp {short(c)}")
+            ax2.plot(s["fraction"], s["speed_m_s"], "o", ms=3, color=f"C{k}", alpha=0.6, label=f"sphwarp {short(c)}")
             ax2.plot(s["fraction"][:2], s["speed_m_s"][:2], "s", ms=8, mfc="none", color=f"C{k}")
     for ax, y_exp, y_ba in ((ax1, 1, 1), (ax2, exp["largest_speed_m_s"], ba["largest_speed_m_s"])):
         ax.plot([exp["largest_fraction"]], [y_exp], "k*", ms=14, label="NF91 largest fragment")
@@ -382,6 +415,8 @@ def read_cases(outs: list[Path]) -> list[dict]:
             s = case["summary"]
             if "resolved_speed_mass_fit" not in s:
                 s["resolved_speed_mass_fit"] = resolved_fit(s["fraction"], s["speed_m_s"], s["particle_count"])
+            if "binned_speeds" not in s:
+                s["binned_speeds"] = binned_speeds(s["fraction"], s["speed_m_s"], s["particle_count"])
         cases += sorted(found, key=lambda c: -c["dx"])
     return cases
 
