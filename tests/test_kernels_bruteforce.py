@@ -1335,3 +1335,104 @@ def test_crack_front(rng, dimension, precision, device, neighbors, launch, gated
     assert_close(rate.numpy(), want_rate, precision, "damage rate")
     np.testing.assert_array_equal(active.numpy(), want_active.astype(T.np_dtype))
     assert_close(dt.numpy()[0], want_dt, precision, "dt signal", scale=want_dt)
+
+
+# -- the nonlocal damage pass (kernels/physics/damage.py build_nonlocal) --------------------------------
+def np_nonlocal_damage(s: System, offsets, thresholds, fields, strain, rate, active):
+    """The nonlocal pass's rule (build_nonlocal's docstring), all pairs: for a brittle particle i in
+    local tension, not fully damaged, of a material with R > 0, the averages over the brittle,
+    intact particles j of its material within R (i included), weights (1 - r^2/R^2)^2 m_j / rho_j:
+    the strain eps_i, then the count n_i = mean of the probabilistic counts n_j(eps_i); the rate
+    n^(1/3) c_g / h (n < 1) or (1 + gamma (n - 1))^(1/3) c_g / h, and the active count max(n_act, n).
+    Returns (rate, active, the smallest DAMAGE_STEP / rate set)."""
+    from sphwarp.kernels.physics import damage as dk
+    rate, active, dt = rate.copy(), active.copy(), np.inf
+    flawed = offsets[1:] > offsets[:-1]
+    for i in range(s.n):
+        f = fields[s.material_id[i]]
+        R = f["nonlocal_radius"]
+        if not flawed[i] or strain[i] <= 0.0 or s.damage[i] >= 1.0 or R <= 0.0:
+            continue
+        d2 = np.einsum("ja,ja->j", s.x - s.x[i], s.x - s.x[i])
+        member = flawed & (s.material_id == s.material_id[i]) & (s.damage < 1.0) & (d2 < R * R)
+        w = np.where(member, (1.0 - d2 / (R * R)) ** 2 * s.mass / s.rho, 0.0)
+        eps = (w * strain).sum() / w.sum()
+        counts = np.zeros(s.n)
+        for j in np.flatnonzero(member):
+            e_min, x = thresholds[offsets[j]], thresholds[offsets[j] + 1]
+            if eps >= e_min:
+                counts[j] = 1.0 + min(x * ((eps / e_min) ** f["weibull_m"] - 1.0), dk.COUNT_MAX)
+        n = (w * counts).sum() / w.sum()
+        active[i] = max(active[i], n)
+        if n <= 0.0:
+            continue
+        g = (n ** (1 / 3) if n < 1.0 else (1.0 + f["flaw_growth"] * (n - 1.0)) ** (1 / 3)) * f["crack_speed"] / s.h[i]
+        rate[i], dt = g, min(dt, dk.DAMAGE_STEP / g)
+    return rate, active, dt
+
+
+@pytest.mark.parametrize("cells", ["fresh", "stale"])
+def test_nonlocal_damage(rng, dimension, precision, device, launch, cells):
+    """The nonlocal damage kernel against its rule (``np_nonlocal_damage``) on a handful of particles:
+    two probabilistic materials, the first nonlocal (R = 1.7 spacings), the second local (skipped),
+    some particles in compression (no local tension), some fully damaged, some without flaws; over
+    cells (a tenth of a spacing wide) built at the particles' positions ("fresh") or 0.6 spacings
+    away along x and queried with that margin ("stale", as a Verlet list's steps between rebuilds). The counts' decisions (eps_i
+    against each neighbour's weakest flaw) match the float64 reference's exactly on the kernel's
+    inputs, the rates, counts and the dt signal to round-off (1e-10 in float64, 1e-4 in float32),
+    and the first random handful where some particle grows and some other does not is taken."""
+    import dataclasses
+    from sphwarp.kernels.physics import damage as dk
+    from sphwarp.setup.materials import library_material
+    T = real_types(precision)
+    mats = [dataclasses.replace(library_material("basalt"), flaw_model="probabilistic", crack_front=0.0,
+                                nonlocal_radius=1.7 * DX),
+            dataclasses.replace(library_material("basalt"), flaw_model="probabilistic", crack_front=0.0)]
+    params = [material_params(m, precision) for m in mats]
+    fields = [{k: float(getattr(p, k)) for k in ("nonlocal_radius", "weibull_m", "flaw_growth", "crack_speed")}
+              for p in params]
+    for _ in range(100):
+        s = System(rng, dimension, precision, device)
+        n = s.n
+        offsets = np.concatenate([[0], np.cumsum(np.where(rng.random(n) < 0.15, 0, 2))]).astype(np.int32)
+        pairs = np.column_stack([rng.uniform(0.6e-3, 1.4e-3, n), rng.standard_exponential(n)])
+        thresholds = pairs[offsets[1:] > offsets[:-1]].ravel().astype(T.np_dtype).astype(np.float64)
+        strain = np.where(rng.random(n) < 0.3, 0.0, rng.uniform(0.5e-3, 1.5e-3, n)).astype(T.np_dtype)
+        strain = strain.astype(np.float64)
+        rate0 = np.where(rng.random(n) < 0.5, 0.0, 1e5).astype(T.np_dtype).astype(np.float64)
+        active0 = np.where(rng.random(n) < 0.5, 0.0, 0.5)
+        want = np_nonlocal_damage(s, offsets, thresholds, fields, strain, rate0, active0)
+        grows = want[0] != rate0
+        if grows.any() and (~grows & (s.material_id == 0)).any():
+            break
+    else:
+        pytest.fail("no random handful in 100 has the nonlocal pass growing some particle and not another")
+    want_rate, want_active, want_dt = want
+    x = s.arr("x")
+    margin = 0.0
+    if cells == "stale":
+        margin = 0.6 * DX
+        shift = np.zeros((n, 3))
+        shift[:, 0] = margin  # (all the same way: the pairs on i's +x side within R lie up to R + margin off)
+        built_at = wp.array((s.x + shift).astype(T.np_dtype), dtype=T.vec3, device=device)
+    else:
+        built_at = x
+    # (cells of a tenth of a spacing: the query's runs then reach little past the radius, so a margin too
+    # small misses the particles that moved across it)
+    g = NeighborGrid(dimension, 0.1 * DX, 64, n, precision, device, list_capacity=0)
+    g.build(built_at)
+    rate = wp.array(rate0.astype(T.np_dtype), dtype=T.Real, device=device)
+    active = wp.array(active0.astype(T.np_dtype), dtype=T.Real, device=device)
+    dt = wp.array([1e30], dtype=T.Real, device=device)
+    kernel = dk.build_nonlocal(precision).nonlocal_damage
+    launch(kernel, n, device, grid=g.cells, x=x, h=s.arr("h"), mass=s.arr("mass"), density=s.arr("rho"),
+           tensile_strain=wp.array(strain.astype(T.np_dtype), dtype=T.Real, device=device), damage=s.arr("damage"),
+           flaw_offsets=wp.array(offsets, dtype=wp.int32, device=device),
+           thresholds=wp.array(thresholds.astype(T.np_dtype), dtype=T.Real, device=device),
+           material_id=wp.array(s.material_id, dtype=wp.int32, device=device),
+           materials=wp.array(params, dtype=T.MaterialParams, device=device), margin=T.Real(margin), n_rows=n,
+           active_flaws=active, damage_rate=rate, dt_signal=dt)
+    np.testing.assert_array_equal(rate.numpy() != rate0.astype(T.np_dtype), grows)
+    assert_close(rate.numpy(), want_rate, precision, "damage rate")
+    assert_close(active.numpy(), want_active, precision, "active count")
+    assert_close(dt.numpy()[0], want_dt, precision, "dt signal", scale=want_dt)

@@ -178,6 +178,12 @@ SCENARIOS: list[tuple[str, str, list[str], list[str]]] = [
      [":16", "materials.rock.fracture_toughness", "tensor damage has no front"]),
     ("fracture-toughness-negative", BASE + '[materials.rock]\nbase = "basalt"\nflaw_model = "probabilistic"\n'
      'fracture_toughness = -1\n', [], [":15", "materials.rock.fracture_toughness"]),
+    ("nonlocal-radius-with-explicit-flaws", BASE + '[materials.rock]\nbase = "basalt"\nnonlocal_radius = 1e-3\n', [],
+     [":14", "materials.rock.nonlocal_radius", "probabilistic"]),
+    ("nonlocal-radius-with-tensor-damage", BASE + '[materials.rock]\nbase = "basalt"\nflaw_model = "probabilistic"\n'
+     'damage_model = "tensor"\nnonlocal_radius = 1e-3\n', [], [":16", "materials.rock.nonlocal_radius", "scalar"]),
+    ("nonlocal-radius-negative", BASE + '[materials.rock]\nbase = "basalt"\nflaw_model = "probabilistic"\n'
+     'nonlocal_radius = -1e-3\n', [], [":15", "materials.rock.nonlocal_radius"]),
     ("damage-model-unknown", BASE + '[materials.rock]\nbase = "basalt"\ndamage_model = "anisotropic"\n', [],
      [":14", "materials.rock.damage_model", "scalar, tensor"]),
     ("damage-model-number", BASE + '[materials.rock]\nbase = "basalt"\ndamage_model = 1\n', [],

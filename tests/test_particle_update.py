@@ -91,7 +91,7 @@ def zeros_like_outputs(T, device):
     z = lambda dtype: wp.zeros(N, dtype=dtype, device=device)  # noqa: E731
     return dict(stress_rate=z(T.mat33), pressure=z(T.Real), sound_speed=z(T.Real), damage_rate=z(T.Real),
                 dt_signal=wp.array([1e30], dtype=T.Real, device=device), stress_term=z(T.mat33),
-                art_stress=z(T.mat33))
+                art_stress=z(T.mat33), tensile_strain=wp.zeros(0, dtype=T.Real, device=device))  # (no nonlocal damage)
 
 
 def separately(precision, device, a, flags):

@@ -106,6 +106,10 @@ def _check(p: dict) -> None:
             or (model == "probabilistic" and front == 1.0 and p.get("damage_model", "scalar") == "scalar"),
             "fracture_toughness", "fracture_toughness gates the crack front: it needs flaw_model = \"probabilistic\", "
             "crack_front = 1 and damage_model = \"scalar\" (tensor damage has no front)")
+    require(p.get("nonlocal_radius", 0.0) == 0.0
+            or (model == "probabilistic" and p.get("damage_model", "scalar") == "scalar"), "nonlocal_radius",
+            "nonlocal_radius averages the probabilistic flaws' counts: it needs flaw_model = \"probabilistic\" and "
+            "damage_model = \"scalar\"")
     kind = p.get("damage_model", "scalar")
     require(kind in DAMAGE_MODELS, "damage_model",
             f"unknown damage_model {kind!r}; known: {', '.join(DAMAGE_MODELS)}")
@@ -144,6 +148,10 @@ MODEL = ModelSpec(
                   "toughness K_IC a crack needs to enter a tensile neighbour, whose stress intensity is estimated "
                   "from the neighbour's largest principal stress as sigma_1 sqrt(2 pi dx) / TIP_RATIO (0, the "
                   "default: any tension lets it in)", default=0.0, ge=0),
+        Parameter("nonlocal_radius", "m", "probabilistic flaws: the radius R of the nonlocal average that drives "
+                  "the damage (0, the default: local). A particle in tension is damaged by the strain and the flaws "
+                  "of the intact brittle material of its kind within R, weighted by (1 - r^2/R^2)^2 (build_nonlocal): "
+                  "the cracks' width and the flaws' statistics are set by R, not by the particle spacing", ge=0),
         Parameter("damage_model", "-", "\"scalar\" (default: one damage D per particle, Benz & Asphaug) or "
                   "\"tensor\" (a symmetric damage tensor: cracks normal to the principal tensile directions, "
                   "each grown by the flaws its own strain activates; an open crack carries no tension or shear "
@@ -231,6 +239,13 @@ def build(precision: str) -> SimpleNamespace:
             return Real(0.0), n_act
         return growth_rate_at(st / m.youngs_modulus, D, h, start, end, thresholds, m, n_act)
 
+    @wp.func(module=M)
+    def tensile_strain(sigma: mat33, m: MaterialParams) -> Real:
+        """The local tensile strain sigma_1 / E of the undamaged stress ``sigma`` (0 without tension)."""
+        if St.tension_bound(sigma) <= Real(0.0):
+            return Real(0.0)
+        return wp.max(St.max_principal(sigma), Real(0.0)) / m.youngs_modulus
+
     @wp.kernel(module=M)
     def damage_rate(pressure: wp.array(dtype=Real), deviatoric_stress: wp.array(dtype=mat33),
                     damage: wp.array(dtype=Real), h: wp.array(dtype=Real),
@@ -283,7 +298,7 @@ def build(precision: str) -> SimpleNamespace:
 
     return SimpleNamespace(damage_rate=damage_rate, update_damage=update_damage, count_below=count_below,
                            growth_rate=growth_rate, growth_rate_at=growth_rate_at, grown_damage=grown_damage,
-                           probabilistic_count=probabilistic_count)
+                           probabilistic_count=probabilistic_count, tensile_strain=tensile_strain)
 
 
 #: Crack front: a fully damaged neighbour within this many lattice spacings (the nearest ones:
@@ -396,6 +411,138 @@ def build_front(precision: str) -> SimpleNamespace:
             wp.atomic_min(dt_signal, 0, Real(DAMAGE_STEP) / g_one)
 
     return SimpleNamespace(crack_front=crack_front)
+
+
+@functools.cache
+def build_nonlocal(precision: str) -> SimpleNamespace:
+    """The nonlocal damage pass (material key ``nonlocal_radius`` R > 0, probabilistic flaws), in a
+    module of its own: runs without it compile nothing of it.
+
+    A local damage law has no length of its own: a crack takes the width of a particle, and how
+    much rock a fragmentation breaks changes with the spacing (Bazant & Oh 1983, Mater. Struct.
+    16, 155). Integral-type nonlocal damage (Pijaudier-Cabot & Bazant 1987, J. Eng. Mech. 113, 1512;
+    Bazant & Jirasek 2002, J. Eng. Mech. 128, 1119) drives each point's damage with an average over
+    a material radius R instead. Here, for a particle i in local tension that is not fully damaged,
+    over the intact brittle particles j of its material within R (i itself included), with weights
+    w_ij = V_j (1 - r_ij^2 / R^2)^2 (Bazant & Jirasek's bell function; V_j = m_j / rho_j):
+
+    - the nonlocal strain eps_i = sum_j w_ij eps_j / sum_j w_ij of the local tensile strains
+      eps_j = sigma_1 / E of the undamaged stress (0 in compression; ``tensile_strain``, written by
+      the per-particle pass);
+    - the flaws' mean count n_i = sum_j w_ij n_j(eps_i) / sum_j w_ij, n_j the probabilistic model's
+      count of particle j at that strain (0 below its weakest flaw). Its mean over the particles of
+      a volume is the Weibull count k V eps^m of one particle's volume V, whatever the spacing: the
+      weakest flaw of the neighbourhood, not of the particle, starts the damage;
+    - the growth d(D^(1/3))/dt = n_i^(1/3) c_g / h for n_i < 1 (a flaw of a neighbour: D_i = n_i
+      (c_g t / h)^3, the particle's share of the crack volume that flaw grows, so that the
+      neighbourhood is cracked through in about R / c_g) and (1 + gamma_m^3 (n_i - 1))^(1/3) c_g / h
+      from n_i = 1 on (the local probabilistic law, kernels/physics/damage.py module docstring).
+      The active count is the largest n_i reached.
+
+    Fully damaged particles are left out of both averages: what they have is an opening, not a
+    strain, and their flaws are spent. The rate and the damage step's limit are written as the
+    per-particle pass writes them for a local material (which leaves this one's rate 0); the crack
+    front, where it is on, runs after this pass.
+
+    The neighbours come from the cells, queried within R plus ``margin`` (m: the Verlet skin, by
+    which a particle may have moved since the cells were built), the distance tested at the current
+    positions; only the particles i < ``n_rows`` are evaluated."""
+    T = real_types(precision)
+    Real, vec3, MaterialParams = T.Real, T.vec3, T.MaterialParams
+    M = module_name("damage_nonlocal", precision)
+    CL = cells.build(precision)
+    Dm = build(precision)
+    third = 1.0 / 3.0  # folded in Python (see sph_kernel.build)
+
+    @wp.func(module=M)
+    def member(j: int, mid: int, damage: wp.array(dtype=Real), flaw_offsets: wp.array(dtype=wp.int32),
+               material_id: wp.array(dtype=wp.int32)) -> bool:
+        """Whether particle j enters material ``mid``'s averages: brittle, of that material, not fully damaged."""
+        return flaw_offsets[j + 1] > flaw_offsets[j] and material_id[j] == mid and damage[j] < Real(1.0)
+
+    @wp.func(module=M)
+    def bell(r2: Real, R2: Real) -> Real:
+        """Bazant & Jirasek's weight (1 - r^2/R^2)^2 inside R, 0 outside."""
+        if r2 >= R2:
+            return Real(0.0)
+        q = Real(1.0) - r2 / R2
+        return q * q
+
+    @wp.func(module=M)
+    def nonlocal_growth(n: Real, m: MaterialParams, h: Real) -> Real:
+        """d(D^(1/3))/dt (1/s) at the mean flaw count n of the neighbourhood."""
+        if n <= Real(0.0):
+            return Real(0.0)
+        if n < Real(1.0):
+            return wp.pow(n, Real(third)) * m.crack_speed / h
+        return wp.pow(Real(1.0) + m.flaw_growth * (n - Real(1.0)), Real(third)) * m.crack_speed / h
+
+    @wp.func(module=M)
+    def averaged(grid: CL.Cells, i: int, query: Real, R2: Real, eps: Real, x: wp.array(dtype=vec3),
+                 mass: wp.array(dtype=Real), density: wp.array(dtype=Real), tensile_strain: wp.array(dtype=Real),
+                 damage: wp.array(dtype=Real), flaw_offsets: wp.array(dtype=wp.int32),
+                 thresholds: wp.array(dtype=Real), material_id: wp.array(dtype=wp.int32), m: MaterialParams):
+        """(sum_j w_ij, sum_j w_ij v_j) over the members j within sqrt(R2) of particle i, the cells
+        queried within ``query``: v_j the local tensile strain where ``eps`` < 0, else j's
+        probabilistic count at the strain ``eps``."""
+        xi = x[i]
+        mid = material_id[i]
+        w_sum = Real(0.0)
+        v_sum = Real(0.0)
+        qc, qlo, qhi = CL.query_box(grid, xi, query)
+        while CL.box_more(qc, qlo, qhi):
+            qk, qe, qc = CL.next_cell(grid, qc, qlo, qhi, xi, query)
+            while qk < qe:
+                j, qk = CL.take(grid, qk)
+                if member(j, mid, damage, flaw_offsets, material_id):
+                    r = x[j] - xi
+                    w = bell(wp.dot(r, r), R2) * mass[j] / density[j]
+                    if w > Real(0.0):
+                        w_sum += w
+                        if eps < Real(0.0):
+                            v_sum += w * tensile_strain[j]
+                        else:
+                            s = flaw_offsets[j]
+                            v_sum += w * Dm.probabilistic_count(eps, thresholds[s], thresholds[s + 1], m.weibull_m)
+        return w_sum, v_sum
+
+    @wp.kernel(module=M)
+    def nonlocal_damage(grid: CL.Cells, x: wp.array(dtype=vec3), h: wp.array(dtype=Real),
+                        mass: wp.array(dtype=Real), density: wp.array(dtype=Real),
+                        tensile_strain: wp.array(dtype=Real), damage: wp.array(dtype=Real),
+                        flaw_offsets: wp.array(dtype=wp.int32), thresholds: wp.array(dtype=Real),
+                        material_id: wp.array(dtype=wp.int32), materials: wp.array(dtype=MaterialParams),
+                        margin: Real, n_rows: int,
+                        # in-out
+                        active_flaws: wp.array(dtype=Real), damage_rate: wp.array(dtype=Real),
+                        dt_signal: wp.array(dtype=Real)):
+        """The nonlocal strain, mean flaw count and damage rate of each particle (build_nonlocal)."""
+        i = wp.tid()
+        if i >= n_rows:
+            return
+        start = flaw_offsets[i]
+        if flaw_offsets[i + 1] <= start or tensile_strain[i] <= Real(0.0) or damage[i] >= Real(1.0):
+            return
+        mid = material_id[i]
+        m = materials[mid]
+        R = m.nonlocal_radius
+        if R <= Real(0.0):
+            return
+        query = R + margin
+        w_sum, e_sum = averaged(grid, i, query, R * R, Real(-1.0), x, mass, density, tensile_strain, damage,
+                                flaw_offsets, thresholds, material_id, m)
+        eps = e_sum / w_sum
+        w_sum, n_sum = averaged(grid, i, query, R * R, eps, x, mass, density, tensile_strain, damage,
+                                flaw_offsets, thresholds, material_id, m)
+        n = n_sum / w_sum
+        if n > active_flaws[i]:
+            active_flaws[i] = n
+        g = nonlocal_growth(n, m, h[i])
+        if g > Real(0.0):
+            damage_rate[i] = g
+            wp.atomic_min(dt_signal, 0, Real(DAMAGE_STEP) / g)
+
+    return SimpleNamespace(nonlocal_damage=nonlocal_damage, nonlocal_growth=nonlocal_growth)
 
 
 #: Tensor damage: a crack family whose damage lies within this of 1 is fully damaged (the scalar

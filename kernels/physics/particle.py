@@ -96,6 +96,7 @@ def build(precision: str, tabulated: bool = False, strength_models: tuple[str, .
                          # outputs
                          stress_rate: wp.array(dtype=mat33), pressure: wp.array(dtype=Real),
                          sound_speed: wp.array(dtype=Real), damage_rate: wp.array(dtype=Real),
+                         tensile_strain: wp.array(dtype=Real),
                          dt_signal: wp.array(dtype=Real), stress_term: wp.array(dtype=mat33),
                          art_stress: wp.array(dtype=mat33), packed: wp.array(dtype=vec4)):
         """With ``advance``, rho (if ``continuity``) and S (if ``use_strength``) are advanced a
@@ -103,7 +104,9 @@ def build(precision: str, tabulated: bool = False, strength_models: tuple[str, .
         own damage, where it has one); without (the initial evaluation) they stay. With
         ``use_porosity``, a porous material's distension is compacted first (with ``advance``)
         and its S returned at the matrix stress (kernels/physics/porosity/). Then p and c from
-        rho, ``internal_energy`` (and the distension), the damage rate (``use_damage``),
+        rho, ``internal_energy`` (and the distension), the damage rate (``use_damage``; a material
+        with a ``nonlocal_radius`` writes its local tensile strain to ``tensile_strain`` instead,
+        for the nonlocal pass after this one: kernels/physics/damage.py ``build_nonlocal``),
         sigma / rho^2 [B] (``corrected``) and, where ``art_epsilon`` > 0, the artificial stress R:
         where ``packed`` is not empty, into the momentum loop's packed neighbour data of the
         particle (``packed_rows`` planes: kernels/physics/momentum_energy.py ``pack_particle``, with x and
@@ -195,19 +198,22 @@ def build(precision: str, tabulated: bool = False, strength_models: tuple[str, .
                     if porous:
                         stress = alpha * stress  # the matrix stress activates the flaws (kernels/physics/porosity/)
                 n_act = n_old
-                if wp.static(TENSOR):
-                    if tensor_row:  # grown here, a whole step: d(D^(1/3))/dt per direction
-                        if advance != 0:
-                            Dt, Dmax, g_t, n_act = Tn.grown(D_tensor, velocity_gradient[i], stress, d, h[i], start,
-                                                            end, thresholds, m, n_old)
-                            damage_tensor[i] = Dt
-                            damage[i] = Dmax
-                            if g_t > Real(0.0):
-                                min_positive(dt_signal, Real(DAMAGE_STEP) / g_t)
+                if m.nonlocal_radius > Real(0.0):  # the rate comes from the nonlocal pass (damage.py build_nonlocal)
+                    tensile_strain[i] = Dm.tensile_strain(stress, m)
+                else:
+                    if wp.static(TENSOR):
+                        if tensor_row:  # grown here, a whole step: d(D^(1/3))/dt per direction
+                            if advance != 0:
+                                Dt, Dmax, g_t, n_act = Tn.grown(D_tensor, velocity_gradient[i], stress, d, h[i],
+                                                                start, end, thresholds, m, n_old)
+                                damage_tensor[i] = Dt
+                                damage[i] = Dmax
+                                if g_t > Real(0.0):
+                                    min_positive(dt_signal, Real(DAMAGE_STEP) / g_t)
+                        else:
+                            g, n_act = Dm.growth_rate(stress, D, h[i], start, end, thresholds, m, n_old)
                     else:
                         g, n_act = Dm.growth_rate(stress, D, h[i], start, end, thresholds, m, n_old)
-                else:
-                    g, n_act = Dm.growth_rate(stress, D, h[i], start, end, thresholds, m, n_old)
                 if n_act != n_old:
                     active_flaws[i] = n_act
                 if g > Real(0.0):

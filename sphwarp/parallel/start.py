@@ -107,6 +107,21 @@ def own_rows(scenario, device, rank: int, size: int) -> dict:
     return block_rows(host_setup(scenario, device, (rank, size)), scenario.simulation.precision)
 
 
+def refuse_single_device_models(scenario) -> None:
+    """A decomposed run of a scenario with a model that runs on one device only is the scenario's
+    error, naming the key: the nonlocal damage (``nonlocal_radius``) averages over a radius the
+    ranks' halo layers do not hold, with the neighbours' flaws, which ghosts do not carry."""
+    from sphwarp.setup.scenario import input_error
+
+    resolved = scenario.materials_resolved()
+    for body in scenario.bodies:
+        mat = resolved[body.material]
+        if mat.weibull_k > 0.0 and mat.nonlocal_radius > 0.0:
+            raise input_error(scenario, f"materials.{body.material}.nonlocal_radius",
+                              "nonlocal_radius runs on one device: a decomposed run (MPI ranks) does not hold the "
+                              "neighbours within it; run this scenario without --ranks / mpiexec")
+
+
 class WholeRun(Simulation):
     """Rank 0's whole run of a decomposed start, without particles: what the run loop, the output
     and the CLI read of a :class:`~sphwarp.simulation.Simulation` besides its particles
@@ -124,6 +139,7 @@ class WholeRun(Simulation):
         from sphwarp.stepping.runtime import init_warp
         from sphwarp.stepping.state import Clock
 
+        refuse_single_device_models(scenario)
         init_warp(device)
         self.device = resolve_device(device)
         sim = scenario.simulation

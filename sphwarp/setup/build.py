@@ -107,7 +107,8 @@ def run_config(scenario: Scenario, materials: list[Material], damage: bool,
     :func:`seed_flaws`), ``extent`` the particles' box at the start (m, per axis)."""
     return step_config(scenario, strength=any(m.shear_modulus > 0.0 for m in materials), damage=damage, extent=extent,
                        porosity=any(m.porosity != "none" for m in materials),
-                       crack_front=crack_front_flags(materials, damage), tensor_damage=tensor_damage(materials, damage))
+                       crack_front=crack_front_flags(materials, damage), tensor_damage=tensor_damage(materials, damage),
+                       nonlocal_damage=damage and any(m.nonlocal_radius > 0.0 for m in materials))
 
 
 def eos_tables(scenario: Scenario, materials: list[Material], precision: str, device):
@@ -145,11 +146,13 @@ def tensor_damage(materials: list[Material], damage: bool) -> bool:
 
 def step_config(scenario: Scenario, strength: bool, damage: bool,
                 extent: tuple[float, float, float] | None = None, porosity: bool = False,
-                crack_front: tuple[int, ...] = (), tensor_damage: bool = False) -> StepperConfig:
+                crack_front: tuple[int, ...] = (), tensor_damage: bool = False,
+                nonlocal_damage: bool = False) -> StepperConfig:
     """The step configuration: every field named as in the ``[sph]`` or ``[simulation]`` table comes
     from there; ``strength`` (some material has a shear modulus), ``damage`` (some particle has
     flaws), ``extent`` (the particles' box, m) and ``porosity`` (some material is porous) are
-    given, and ``crack_front`` (``crack_front_flags``) and ``tensor_damage`` (``tensor_damage``). The
+    given, and ``crack_front`` (``crack_front_flags``), ``tensor_damage`` (``tensor_damage``) and
+    ``nonlocal_damage`` (some material with flaws has a ``nonlocal_radius``). The
     artificial stress is off without strength and an unset ``dt_max`` is no limit.
     (The cell size is a launch setting: sphwarp/stepping/launch.py.)"""
     sph, sim = scenario.sph, scenario.simulation
@@ -160,7 +163,7 @@ def step_config(scenario: Scenario, strength: bool, damage: bool,
                 values[f.name] = getattr(table, f.name)
     values.update(
         strength=strength, damage=damage, domain_extent=extent, porosity=porosity, crack_front=crack_front,
-        tensor_damage=tensor_damage,
+        tensor_damage=tensor_damage, nonlocal_damage=nonlocal_damage,
         artificial_stress=sph.artificial_stress if strength else 0.0,
         dt_max=sim.dt_max if sim.dt_max is not None else 1.0e30)
     return StepperConfig(**values)

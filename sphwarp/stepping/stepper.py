@@ -75,6 +75,7 @@ class StepperConfig:
     porosity: bool = False  # the distension alpha evolves (some material is porous: kernels/physics/porosity/)
     crack_front: tuple[int, ...] = ()  # per material 1 where cracks grow on into neighbours (damage.py build_front)
     tensor_damage: bool = False  # some material has damage_model = "tensor" (damage.py build_tensor)
+    nonlocal_damage: bool = False  # some material with flaws has a nonlocal_radius (damage.py build_nonlocal)
     neighbor_list: bool = True  # store the neighbours once per evaluation (kernels/neighbors/neighbor_list.py)
     neighbor_skin: float = 0.0  # Verlet skin of the list, as a fraction of 2 h_max (0: rebuilt every step)
     reorder_interval: int = 0  # steps between reorderings of the particles by cell (0: never)
@@ -156,6 +157,10 @@ class Stepper:
             reach = damage_kernels.FRONT_REACH * float(model.spacing.numpy().max())
             self.front = (damage_kernels.build_front(precision).crack_front, T.Real(reach),
                           wp.array(list(config.crack_front), dtype=wp.int32, device=self.device))
+        # the nonlocal damage pass's kernel (eval_nonlocal_damage) and the local tensile strains it averages
+        self.nonlocal_kernel = damage_kernels.build_nonlocal(precision).nonlocal_damage if config.nonlocal_damage else None
+        self.tensile_strain = wp.zeros(model.n_particles if config.nonlocal_damage else 0, dtype=T.Real,
+                                       device=self.device)
         p = T.SPHParams()
         p.dimension = config.dimension
         p.kernel_type = KERNEL_TYPES[config.kernel]
@@ -318,9 +323,21 @@ class Stepper:
                           x, v, m.mass, m.spacing, m.art_offset, self.k_pairs.row],
                   outputs=[out.density, out.density_carry, out.deviatoric_stress, out.plastic_strain,
                            out.active_flaws, out.distension, out.damage_tensor, out.stress_rate, out.pressure,
-                           out.sound_speed, out.damage_rate, clock.dt_signal, self.stress_term, self.art_stress,
-                           self.packed],
+                           out.sound_speed, out.damage_rate, self.tensile_strain, clock.dt_signal, self.stress_term,
+                           self.art_stress, self.packed],
                   device=self.device)
+
+    def eval_nonlocal_damage(self, x, clock: Clock, out: State) -> None:
+        """Materials with a ``nonlocal_radius``: their damage rates from the nonlocal averages of the
+        tensile strains the per-particle pass has written (kernels/physics/damage.py
+        ``build_nonlocal``), over the cells the step's neighbour search has built (queried within
+        the radius plus the Verlet skin)."""
+        m = self.model
+        wp.launch(self.nonlocal_kernel, dim=self.n,
+                  inputs=[self.grid.cells, x, out.smoothing_length, m.mass, out.density, self.tensile_strain,
+                          out.damage, m.flaw_offsets, m.flaw_thresholds, m.material_id, m.materials,
+                          self.T.Real(self.grid.skin), self.n if self.signal_rows is None else self.signal_rows],
+                  outputs=[out.active_flaws, out.damage_rate, clock.dt_signal], device=self.device)
 
     def eval_crack_front(self, x, clock: Clock, out: State) -> None:
         """Probabilistic flaws: cracks grow on from fully damaged particles into their neighbours in
@@ -463,6 +480,8 @@ class Stepper:
         rho, h = out.density, out.smoothing_length
         self.eval_velocity_gradient(x, v_grad, rho, h, clock, out, packed=gradient_packed)
         self.update_particles(x, v, e, clock, out, advance)
+        if cfg.nonlocal_damage:
+            self.eval_nonlocal_damage(x, clock, out)
         if cfg.crack_front:
             self.eval_crack_front(x, clock, out)
         self.eval_momentum_energy(x, v, rho, h, out.sound_speed, clock, out)
