@@ -56,7 +56,11 @@ no cap from a finite list, and
   estimated from its own largest principal stress as K = sigma_1 sqrt(2 pi dx) / TIP_RATIO (dx its
   lattice spacing), reaches K_IC (Griffith and Irwin's criterion; TIP_RATIO below).
   In a run decomposed over MPI ranks (sphwarp/parallel/) a rank evaluates its own rows only and
-  takes a ghost for flawed where its owner is (``n_rows``, the stepper's ``front_flaw_offsets``).
+  takes a ghost for flawed where its owner is (``n_rows``, the stepper's ``front_flaw_offsets``);
+- nonlocal damage (material key ``nonlocal_radius`` R > 0; ``build_nonlocal``, a kernel of its own
+  between the per-particle pass and the front): the per-particle pass writes the local tensile
+  strain instead of the rate, and the rate comes from the averages of the strain and of the
+  neighbours' counts over the intact brittle material within R (one device only).
 """
 
 import functools

@@ -1,3 +1,7 @@
+"""The 1D basalt bar of docs/verification.md ("The expanding disc across resolutions"), as run for
+journal 2026-12-25n: python bar_1d.py RATE T_END RADII SPACINGS (comma-separated; e.g. 1e3 1e-5 0
+2e-4,1e-4,5e-5,2.5e-5). Writes s.toml in the working folder; prints, per radius, spacing and seed,
+the fully damaged length, the damaged length and the fragments (runs of particles with D < 1)."""
 import sys, numpy as np, time
 from sphwarp.simulation import Simulation
 T = """

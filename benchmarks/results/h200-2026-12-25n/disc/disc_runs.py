@@ -1,3 +1,6 @@
+"""The disc runs of journal 2026-12-25n as made on the H200 (OUT: where disc.json goes):
+python disc_runs.py VARIANTS SPACINGS [RATE [OVERRIDES...]], e.g. explicit,prob_nofront 5e-4,2.5e-4.
+benchmarks/studies/disc_convergence.py is the maintained form of it."""
 import sys, time, json, os, numpy as np
 out=[]
 from sphwarp.simulation import Simulation
