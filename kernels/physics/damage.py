@@ -155,7 +155,8 @@ MODEL = ModelSpec(
         Parameter("nonlocal_radius", "m", "probabilistic flaws: the radius R of the nonlocal average that drives "
                   "the damage (0, the default: local). A particle in tension is damaged by the strain and the flaws "
                   "of the intact brittle material of its kind within R, weighted by (1 - r^2/R^2)^2 (build_nonlocal): "
-                  "the cracks' width and the flaws' statistics are set by R, not by the particle spacing", ge=0),
+                  "the flaws' statistics and the damage band's width are R's, not the spacing's; one device only",
+                  ge=0),
         Parameter("damage_model", "-", "\"scalar\" (default: one damage D per particle, Benz & Asphaug) or "
                   "\"tensor\" (a symmetric damage tensor: cracks normal to the principal tensile directions, "
                   "each grown by the flaws its own strain activates; an open crack carries no tension or shear "
@@ -438,7 +439,7 @@ def build_nonlocal(precision: str) -> SimpleNamespace:
       a volume is the Weibull count k V eps^m of one particle's volume V, whatever the spacing: the
       weakest flaw of the neighbourhood, not of the particle, starts the damage;
     - the growth d(D^(1/3))/dt = n_i^(1/3) c_g / h for n_i < 1 (a flaw of a neighbour: D_i = n_i
-      (c_g t / h)^3, the particle's share of the crack volume that flaw grows, so that the
+      (c_g t / h)^3, the particle's share of the crack volume that flaw grows, so that in 3D the
       neighbourhood is cracked through in about R / c_g) and (1 + gamma_m^3 (n_i - 1))^(1/3) c_g / h
       from n_i = 1 on (the local probabilistic law, kernels/physics/damage.py module docstring).
       The active count is the largest n_i reached.
