@@ -12,6 +12,7 @@ resolutions").
 """
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,7 @@ from sphwarp.setup.materials import library_material, material_params
 from sphwarp.stepping.neighbors import NeighborGrid
 
 M, K_W = 9.0, 4e35  # basalt's Weibull exponent and coefficient (1/m^3)
+ROD = Path(__file__).resolve().parents[1] / "scenarios" / "tensile_rod.toml"
 
 
 def lattice_counts(dx: float, radius: float, count: float, precision: str, device: str, seed: int):
@@ -89,7 +91,7 @@ def test_radius_below_the_spacing_is_the_local_model():
     base = ['materials.brittle_basalt.flaw_model="probabilistic"', "materials.brittle_basalt.crack_front=0"]
     runs = {}
     for radius in (0.0, 1e-4, 2e-3):
-        sim = Simulation.from_file("scenarios/tensile_rod.toml", device="cpu",
+        sim = Simulation.from_file(ROD, device="cpu",
                                    overrides=base + [f"materials.brittle_basalt.nonlocal_radius={radius}"])
         sim.advance_to(4e-6)
         runs[radius] = sim.field("damage")
@@ -104,8 +106,8 @@ def test_a_decomposed_run_refuses_the_nonlocal_radius(tmp_path):
     from sphwarp.parallel.start import refuse_single_device_models
     from sphwarp.setup.scenario import ScenarioError, load_scenario
 
-    scenario = load_scenario("scenarios/tensile_rod.toml", ['materials.brittle_basalt.flaw_model="probabilistic"',
+    scenario = load_scenario(ROD, ['materials.brittle_basalt.flaw_model="probabilistic"',
                                                              "materials.brittle_basalt.nonlocal_radius=1e-3"])
     with pytest.raises(ScenarioError, match="materials.brittle_basalt.nonlocal_radius"):
         refuse_single_device_models(scenario)
-    refuse_single_device_models(load_scenario("scenarios/tensile_rod.toml"))  # (local: runs)
+    refuse_single_device_models(load_scenario(ROD))  # (local: runs)
